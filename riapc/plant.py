@@ -1,0 +1,453 @@
+"""The "true" robot: rigid-body dynamics integrated with classical RK4 under zero-order-hold torque.
+
+The plant is pure numerics (Pinocchio + NumPy); the FMU adapter ``fmu_src/puma560_plant.py`` only
+reads inputs, calls :meth:`Plant.step` and writes outputs.
+
+Conventions
+-----------
+* State ``x = [q; v]`` (``nq == nv``, revolute/prismatic joints only), SI units.
+* The actuator torque is held constant over a communication step (zero-order hold) and clipped
+  to ``[-tau_max, tau_max]`` *before* anything else; friction is subtracted inside the derivative:
+  ``M(q) a + h(q, v) = tau_applied - tau_f(v)``.
+* Time handling of disturbances (``tol = 1e-9 h`` absorbs the round-off of accumulated time):
+
+  - one-shot events (``"position_jump"``, ``"velocity_kick"``) fire at the first step whose
+    interval ``[t, t + h)`` contains (or has passed) their ``time``; the jump is applied to the
+    state at the *start* of that step, before integration;
+  - ``"torque_pulse"`` is sampled at the start of each step: it is added during the whole step when
+    ``time <= t < time + duration``;
+  - ``"sensor_offset"`` is evaluated by :meth:`Plant.measure` at the current plant time ``t``:
+    ``time <= t < time + duration``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Iterable
+
+import numpy as np
+import pinocchio as pin
+
+from riapc import robots
+
+__all__ = [
+    "DISTURBANCE_KINDS",
+    "Disturbance",
+    "Plant",
+    "PlantError",
+    "PlantSettings",
+    "PlantState",
+]
+
+#: Recognised :attr:`Disturbance.kind` values.
+DISTURBANCE_KINDS = ("position_jump", "sensor_offset", "torque_pulse", "velocity_kick")
+_ONE_SHOT = ("position_jump", "velocity_kick")
+
+
+class PlantError(ValueError):
+    """Invalid plant construction argument, state or input; the message names the argument."""
+
+
+def _finite_vector(value: object, name: str, n: int | None = None) -> np.ndarray:
+    try:
+        arr = np.array(value, dtype=float).reshape(-1) if np.ndim(value) <= 1 else None
+    except (TypeError, ValueError) as exc:
+        raise PlantError(f"{name}: expected a vector of numbers, got {value!r}") from exc
+    if arr is None:
+        raise PlantError(f"{name}: expected a 1-D vector, got shape {np.shape(value)}")
+    if n is not None and arr.shape != (n,):
+        raise PlantError(f"{name}: expected shape ({n},), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise PlantError(f"{name}: every value must be finite, got {arr.tolist()}")
+    return arr
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Disturbance:
+    """One scheduled disturbance of the plant (see the module docstring for its timing)."""
+
+    time: float
+    """Onset [s] (finite)."""
+    kind: str
+    """One of :data:`DISTURBANCE_KINDS`."""
+    size: np.ndarray
+    """(n,) magnitude: [rad] (position_jump, sensor_offset), [rad/s] (velocity_kick), [N m]
+    (torque_pulse)."""
+    duration: float = 0.0
+    """Length of the window of sensor_offset and torque_pulse [s] (>= 0; ignored by one-shots)."""
+
+    def __post_init__(self) -> None:
+        if self.kind not in DISTURBANCE_KINDS:
+            raise PlantError(f"kind: unknown disturbance kind {self.kind!r}; choose one of {DISTURBANCE_KINDS}")
+        try:
+            time = float(self.time)
+            duration = float(self.duration)
+        except (TypeError, ValueError) as exc:
+            raise PlantError(f"time/duration: expected numbers, got {self.time!r}, {self.duration!r}") from exc
+        if not math.isfinite(time):
+            raise PlantError(f"time: must be finite, got {self.time}")
+        if not math.isfinite(duration) or duration < 0.0:
+            raise PlantError(f"duration: must be finite and >= 0 s, got {self.duration}")
+        size = _finite_vector(self.size, "size")
+        size.setflags(write=False)
+        object.__setattr__(self, "time", time)
+        object.__setattr__(self, "duration", duration)
+        object.__setattr__(self, "size", size)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class PlantSettings:
+    """How the true plant behaves (limits, friction, integration, disturbances)."""
+
+    tau_max: np.ndarray
+    """(n,) actuator torque limit per joint [N m] (> 0); the input is clipped to +-tau_max."""
+    friction: bool | robots.Friction = False
+    """``True``: :data:`riapc.robots.PUMA560_FRICTION` (6-joint PUMA-560 only); a
+    :class:`riapc.robots.Friction`: that friction; ``False``: frictionless."""
+    substeps: int = 1
+    """RK4 sub-steps per communication step [-] (>= 1).  Default 1: at h = 1 ms the fastest
+    open-loop time constant of the PUMA-560 with reflected motor inertia is ~0.2 s, so one RK4 step
+    has a local error ~(h/T)^5 ~ 1e-12 relative, far below sensor resolution, and the cost stays
+    ~4 ABA calls per millisecond.  Raise it for stiff friction or much longer steps."""
+    disturbances: tuple[Disturbance, ...] = ()
+    """Scheduled disturbances."""
+    coulomb_band: float = 1e-2
+    """Half-width of the linear zone of the Coulomb term [rad/s] (>= 0): for ``|v| < coulomb_band``
+    the Coulomb torque is ``Tc v / coulomb_band`` instead of ``Tc sign(v)``.  A pure sign makes
+    RK4 chatter around v = 0 (a joint held by exactly its gravity torque drifts); with 1e-2 rad/s
+    the zone's slope ``Tc / coulomb_band`` divided by each PUMA joint's inertia stays inside RK4's
+    stability interval at h = 1 ms.  0 gives :func:`riapc.robots.friction_torque` exactly."""
+
+    def __post_init__(self) -> None:
+        tau_max = _finite_vector(self.tau_max, "tau_max")
+        if np.any(tau_max <= 0.0):
+            raise PlantError(f"tau_max: every limit must be > 0 N m, got {tau_max.tolist()}")
+        tau_max.setflags(write=False)
+        object.__setattr__(self, "tau_max", tau_max)
+        if not isinstance(self.friction, (bool, np.bool_, robots.Friction)):
+            raise PlantError(f"friction: expected a bool or a riapc.robots.Friction, got {type(self.friction).__name__}")
+        if isinstance(self.substeps, bool) or not isinstance(self.substeps, (int, np.integer)) or self.substeps < 1:
+            raise PlantError(f"substeps: expected an integer >= 1, got {self.substeps!r}")
+        object.__setattr__(self, "substeps", int(self.substeps))
+        dist = tuple(self.disturbances)
+        for i, d in enumerate(dist):
+            if not isinstance(d, Disturbance):
+                raise PlantError(f"disturbances[{i}]: expected a Disturbance, got {type(d).__name__}")
+        object.__setattr__(self, "disturbances", dist)
+        band = float(self.coulomb_band)
+        if not math.isfinite(band) or band < 0.0:
+            raise PlantError(f"coulomb_band: must be finite and >= 0 rad/s, got {self.coulomb_band}")
+        object.__setattr__(self, "coulomb_band", band)
+
+
+@dataclasses.dataclass(eq=False)
+class PlantState:
+    """The complete mutable state of a :class:`Plant`: restoring it reproduces a run to the bit."""
+
+    t: float
+    """Plant time [s]."""
+    q: np.ndarray
+    """(n,) true joint positions [rad]."""
+    v: np.ndarray
+    """(n,) true joint velocities [rad/s]."""
+    fired: np.ndarray
+    """(len(disturbances),) bool: which one-shot disturbances have fired (False for windowed)."""
+    tau_applied: np.ndarray
+    """(n,) torque applied during the last step (clipped input + torque pulses) [N m]."""
+    saturated: bool = False
+    """Whether any joint's input was clipped in the last step."""
+
+    def copy(self) -> PlantState:
+        """A deep copy."""
+        return PlantState(
+            float(self.t), self.q.copy(), self.v.copy(), self.fired.copy(), self.tau_applied.copy(), bool(self.saturated)
+        )
+
+    def to_dict(self) -> dict:
+        """JSON-friendly dict (floats round-trip exactly through ``repr``)."""
+        return {
+            "t": float(self.t),
+            "q": self.q.tolist(),
+            "v": self.v.tolist(),
+            "fired": [bool(b) for b in self.fired],
+            "tau_applied": self.tau_applied.tolist(),
+            "saturated": bool(self.saturated),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> PlantState:
+        """Inverse of :meth:`to_dict`."""
+        try:
+            return cls(
+                float(d["t"]),
+                np.array(d["q"], dtype=float),
+                np.array(d["v"], dtype=float),
+                np.array(d["fired"], dtype=bool),
+                np.array(d["tau_applied"], dtype=float),
+                bool(d["saturated"]),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise PlantError(f"state: not a PlantState dict ({exc})") from exc
+
+
+class Plant:
+    """Forward dynamics of ``model`` (``pin.aba``) integrated with RK4 under zero-order-hold torque.
+
+    Parameters
+    ----------
+    model : pinocchio.Model
+        The true robot (e.g. :func:`riapc.robots.perturbed`), ``nq == nv == n``, with an ``"ee"``
+        frame for :attr:`ee_pos` (optional).
+    settings : PlantSettings
+        ``tau_max`` must have ``n`` entries; so must every disturbance's ``size``.
+    q0 : (n,) array_like
+        Initial joint positions [rad].
+    v0 : (n,) array_like
+        Initial joint velocities [rad/s].
+
+    Raises
+    ------
+    PlantError
+        Wrong shapes, non-finite values, friction=True on a robot that is not a 6-joint arm.
+    """
+
+    def __init__(self, model: pin.Model, settings: PlantSettings, q0: np.ndarray, v0: np.ndarray) -> None:
+        if not isinstance(model, pin.Model):
+            raise PlantError(f"model: expected a pinocchio.Model, got {type(model).__name__}")
+        if not isinstance(settings, PlantSettings):
+            raise PlantError(f"settings: expected a PlantSettings, got {type(settings).__name__}")
+        if model.nq != model.nv:
+            raise PlantError(f"model: only nq == nv is supported, got nq={model.nq}, nv={model.nv}")
+        n = model.nv
+        self.model = model
+        self.data = model.createData()
+        self.settings = settings
+        self.n = n
+        if settings.tau_max.shape != (n,):
+            raise PlantError(f"settings.tau_max: expected shape ({n},), got {settings.tau_max.shape}")
+        for i, d in enumerate(settings.disturbances):
+            if d.size.shape != (n,):
+                raise PlantError(f"settings.disturbances[{i}].size: expected shape ({n},), got {d.size.shape}")
+        if settings.friction is True or (isinstance(settings.friction, np.bool_) and bool(settings.friction)):
+            if n != 6:
+                raise PlantError(f"settings.friction: PUMA560_FRICTION needs 6 joints, the model has {n}")
+            self._friction: robots.Friction | None = robots.PUMA560_FRICTION
+        elif isinstance(settings.friction, robots.Friction):
+            for fld in ("viscous", "coulomb_pos", "coulomb_neg"):
+                if np.shape(getattr(settings.friction, fld)) != (n,):
+                    raise PlantError(f"settings.friction.{fld}: expected shape ({n},)")
+            self._friction = settings.friction
+        else:
+            self._friction = None
+        if self._friction is not None:
+            self._fv = np.asarray(self._friction.viscous, float)
+            self._fcp = np.asarray(self._friction.coulomb_pos, float)
+            self._fcn = np.asarray(self._friction.coulomb_neg, float)
+            self._fcn_neg = -self._fcn
+            self._band = settings.coulomb_band
+            self._r = np.zeros(n)
+        self._q0 = _finite_vector(q0, "q0", n)
+        self._v0 = _finite_vector(v0, "v0", n)
+        self._tau_max = settings.tau_max
+        self._neg_tau_max = -settings.tau_max
+        self._events = settings.disturbances
+        self._ee = model.getFrameId("ee") if model.existFrame("ee") else None
+        # Work arrays (no per-step allocation beyond what pin.aba returns).
+        self._tau = np.zeros(n)
+        self._tq = np.zeros(n)
+        self._qs = np.zeros(n)
+        self._vs = np.zeros(n)
+        self._dq = np.zeros(n)
+        self._dv = np.zeros(n)
+        self.state = self._initial_state()
+
+    # ------------------------------------------------------------------ state
+    def _initial_state(self) -> PlantState:
+        return PlantState(
+            0.0, self._q0.copy(), self._v0.copy(), np.zeros(len(self._events), bool), np.zeros(self.n), False
+        )
+
+    def reset(self) -> None:
+        """Back to ``t = 0``, ``q0``, ``v0``, no disturbance fired."""
+        self.state = self._initial_state()
+
+    def get_state(self) -> PlantState:
+        """A copy of the complete state."""
+        return self.state.copy()
+
+    def set_state(self, state: PlantState) -> None:
+        """Restore a state from :meth:`get_state` (copied in; shapes checked)."""
+        if not isinstance(state, PlantState):
+            raise PlantError(f"state: expected a PlantState, got {type(state).__name__}")
+        n = self.n
+        for name, shape in (("q", (n,)), ("v", (n,)), ("tau_applied", (n,)), ("fired", (len(self._events),))):
+            if np.shape(getattr(state, name)) != shape:
+                raise PlantError(f"state.{name}: expected shape {shape}, got {np.shape(getattr(state, name))}")
+        self.state = state.copy()
+
+    @property
+    def t(self) -> float:
+        """Plant time [s]."""
+        return self.state.t
+
+    @t.setter
+    def t(self, value: float) -> None:
+        value = float(value)
+        if not math.isfinite(value):
+            raise PlantError(f"t: must be finite, got {value}")
+        self.state.t = value
+
+    # ---------------------------------------------------------------- outputs
+    @property
+    def q(self) -> np.ndarray:
+        """(n,) true joint positions [rad] (copy)."""
+        return self.state.q.copy()
+
+    @property
+    def v(self) -> np.ndarray:
+        """(n,) true joint velocities [rad/s] (copy)."""
+        return self.state.v.copy()
+
+    @property
+    def tau_applied(self) -> np.ndarray:
+        """(n,) torque applied during the last step: clipped input + torque pulses [N m] (copy)."""
+        return self.state.tau_applied.copy()
+
+    @property
+    def saturated(self) -> bool:
+        """Whether the last step's input was clipped on any joint."""
+        return bool(self.state.saturated)
+
+    @property
+    def ee_pos(self) -> np.ndarray:
+        """(3,) position of frame ``"ee"`` in the world at the true ``q`` [m]."""
+        if self._ee is None:
+            raise PlantError("ee_pos: the model has no 'ee' frame")
+        pin.framesForwardKinematics(self.model, self.data, self.state.q)
+        oMee = self.data.oMf[self._ee]
+        return oMee.translation.copy()
+
+    def measure(self) -> tuple[np.ndarray, np.ndarray]:
+        """What the sensors read now.
+
+        Returns
+        -------
+        q : (n,) ndarray [rad]
+            True positions plus every active ``"sensor_offset"``.
+        qd : (n,) ndarray [rad/s]
+            True velocities.
+        """
+        s = self.state
+        q = s.q.copy()
+        for d in self._events:
+            if d.kind == "sensor_offset" and d.time - 1e-12 <= s.t < d.time + d.duration - 1e-12:
+                q += d.size
+        return q, s.v.copy()
+
+    # --------------------------------------------------------------- dynamics
+    def _accel(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        if self._friction is None:
+            return pin.aba(self.model, self.data, q, v, tau)
+        tq, r = self._tq, self._r
+        if self._band > 0.0:
+            # Coulomb: Tc+ min(v/band, 1) for v > 0, Tc- min(-v/band, 1) for v < 0.
+            np.multiply(v, 1.0 / self._band, out=r)
+            np.clip(r, -1.0, 1.0, out=r)
+            np.multiply(np.where(r > 0.0, self._fcp, self._fcn_neg), r, out=tq)
+        else:
+            np.copyto(tq, np.where(v > 0.0, self._fcp, np.where(v < 0.0, self._fcn, 0.0)))
+        tq += self._fv * v
+        np.subtract(tau, tq, out=tq)
+        return pin.aba(self.model, self.data, q, v, tq)
+
+    def step(self, tau: np.ndarray, h: float) -> None:
+        """Integrate ``[t, t + h]`` under the zero-order-hold torque ``tau``.
+
+        Parameters
+        ----------
+        tau : (n,) array_like
+            Commanded actuator torque [N m]; clipped to ``+-tau_max``.
+        h : float
+            Communication step [s] (> 0), split into ``settings.substeps`` RK4 steps.
+
+        Raises
+        ------
+        PlantError
+            ``tau`` of the wrong shape or not finite, ``h`` not finite or <= 0.
+        """
+        n = self.n
+        u = self._tau
+        try:
+            u[:] = tau
+        except (ValueError, TypeError) as exc:
+            raise PlantError(f"tau: expected shape ({n},), got {np.shape(tau)}") from exc
+        if not np.isfinite(u).all():
+            raise PlantError(f"tau: every value must be finite, got {u.tolist()}")
+        h = float(h)
+        if not (math.isfinite(h) and h > 0.0):
+            raise PlantError(f"h: step must be finite and > 0 s, got {h}")
+        s = self.state
+        t0 = s.t
+        tol = 1e-9 * h
+        # Saturation first.
+        saturated = bool((u > self._tau_max).any() or (u < self._neg_tau_max).any())
+        np.clip(u, self._neg_tau_max, self._tau_max, out=u)
+        # Disturbances active in this step.
+        for i, d in enumerate(self._events):
+            if d.kind in _ONE_SHOT:
+                if not s.fired[i] and d.time < t0 + h - tol:
+                    if d.kind == "position_jump":
+                        s.q += d.size
+                    else:
+                        s.v += d.size
+                    s.fired[i] = True
+            elif d.kind == "torque_pulse" and d.time - tol <= t0 < d.time + d.duration - tol:
+                u += d.size
+        s.tau_applied[:] = u
+        s.saturated = saturated
+
+        m = self.settings.substeps
+        hs = h / m
+        q, v = s.q, s.v
+        qs, vs, dq, dv = self._qs, self._vs, self._dq, self._dv
+        for _ in range(m):
+            # k1
+            a = self._accel(q, v, u)
+            np.copyto(dq, v)
+            np.copyto(dv, a)
+            # k2
+            np.multiply(v, 0.5 * hs, out=qs)
+            qs += q
+            np.multiply(a, 0.5 * hs, out=vs)
+            vs += v
+            a = self._accel(qs, vs, u)
+            dq += 2.0 * vs
+            dv += 2.0 * a
+            # k3
+            np.multiply(vs, 0.5 * hs, out=qs)
+            qs += q
+            np.multiply(a, 0.5 * hs, out=vs)
+            vs += v
+            a = self._accel(qs, vs, u)
+            dq += 2.0 * vs
+            dv += 2.0 * a
+            # k4
+            np.multiply(vs, hs, out=qs)
+            qs += q
+            np.multiply(a, hs, out=vs)
+            vs += v
+            a = self._accel(qs, vs, u)
+            dq += vs
+            dv += a
+            q += (hs / 6.0) * dq
+            v += (hs / 6.0) * dv
+        s.t = t0 + h
+
+    def run(self, taus: Iterable[np.ndarray], h: float) -> np.ndarray:
+        """Convenience: step through ``taus``, return the (N+1, 2n) trajectory ``[q, v]``."""
+        out = [np.concatenate([self.state.q, self.state.v])]
+        for tau in taus:
+            self.step(tau, h)
+            out.append(np.concatenate([self.state.q, self.state.v]))
+        return np.array(out)
