@@ -1,0 +1,592 @@
+"""Reference trajectories: the paper's pick-and-place (section 6, Fig. 2) and external joint samples.
+
+A :class:`Reference` holds the desired joint trajectory sampled at a fixed period ``h`` and the
+nominal torques :math:`\\tau_N = \\mathrm{RNEA}(q_d, \\dot q_d, \\ddot q_d)` computed *offline* with
+the model's armature (reflected motor inertia), as step 1 of the paper's algorithm requires.
+
+:func:`pick_and_place` joins task-space points by straight Cartesian segments of the ``"ee"`` frame
+with a quintic time scaling (zero velocity and acceleration at every point), a fixed tool
+orientation, and dwells at the points.  Joint positions come from damped-least-squares inverse
+kinematics on Pinocchio (``pin.log6`` error in the LOCAL frame, warm-started from the previous
+sample, iterated to a 1e-9 residual); joint velocities and accelerations are the analytic
+differential IK ``qd = J^+ xdot``, ``qdd = J^+ (xddot - Jdot qd)``, so they are consistent with
+``q`` (checked by finite differences in the tests).
+
+Run ``python -m riapc.trajectory`` to print the default reference's timings and margins.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Sequence
+
+import numpy as np
+import pinocchio as pin
+
+__all__ = [
+    "DEFAULT_DWELL",
+    "DEFAULT_SEGMENT_TIME",
+    "DISTURBANCE_TIMES",
+    "PUMA560_POSES_DEG",
+    "PUMA560_Q_SEED_DEG",
+    "IKError",
+    "Reference",
+    "TrajectoryError",
+    "default_reference",
+    "pick_and_place",
+    "puma560_waypoints",
+    "quintic",
+    "summary",
+]
+
+
+class TrajectoryError(ValueError):
+    """An invalid argument of a reference constructor (the message names the argument)."""
+
+
+class IKError(TrajectoryError):
+    """The inverse kinematics did not converge: a waypoint or a path sample is unreachable."""
+
+
+# --------------------------------------------------------------------------------------------------
+# PUMA-560 defaults (chosen once; see docs/reference.md)
+# --------------------------------------------------------------------------------------------------
+
+#: Joint configurations [deg] whose ``"ee"`` positions (FK) are the default task-space points
+#: P1..P4.  Upper arm within ~25 deg of vertical and forearm raised, so the gravity torque on joints
+#: 2 and 3 stays far below tau_M; ``q5`` far from the wrist singularity ``q5 = 0``.  Only the
+#: positions are used (the wrist angles of P2..P4 follow from the fixed orientation of P1).  The
+#: wrist centre (= {6}'s origin, as d6 = 0) stays >= 0.15 m from the shoulder singularity and the
+#: elbow is bent by >= 30 deg (q3 = -90 deg is the stretched arm).
+PUMA560_POSES_DEG = np.array(
+    [
+        [-25.0, 80.0, -45.0, 0.0, 50.0, 0.0],
+        [-25.0, 100.0, -60.0, 0.0, 50.0, 0.0],
+        [25.0, 100.0, -60.0, 0.0, 50.0, 0.0],
+        [25.0, 80.0, -45.0, 0.0, 50.0, 0.0],
+    ]
+)
+#: IK seed for the first point [deg] (= the first pose).
+PUMA560_Q_SEED_DEG = PUMA560_POSES_DEG[0].copy()
+#: Duration of each Cartesian segment [s].
+DEFAULT_SEGMENT_TIME = 4.0
+#: Dwells [s]: before the first segment, between segments, after the last one
+#: (path P1 -> P2 -> P3 -> P4 -> P1, total 2 + 4*4 + 3*1.5 + 1 = 23.5 s).
+DEFAULT_DWELL = (2.0, 1.5, 1.5, 1.5, 1.0)
+#: The paper's disturbance instants [s] (additive position disturbances, section 6.1).
+DISTURBANCE_TIMES = (4.8, 16.0)
+
+
+def puma560_waypoints(model: pin.Model) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The default PUMA-560 task-space points, tool orientation and IK seed.
+
+    Returns
+    -------
+    waypoints : (4, 3) ndarray [m]
+        ``"ee"`` positions of :data:`PUMA560_POSES_DEG` (world frame).
+    rotation : (3, 3) ndarray
+        ``"ee"`` orientation of the first pose (held fixed along the path).
+    q_seed : (6,) ndarray [rad]
+    """
+    data = model.createData()
+    fid = model.getFrameId("ee")
+    pts = []
+    rot = None
+    for row in np.deg2rad(PUMA560_POSES_DEG):
+        pin.framesForwardKinematics(model, data, row)
+        pts.append(data.oMf[fid].translation.copy())
+        if rot is None:
+            rot = data.oMf[fid].rotation.copy()
+    return np.array(pts), rot, np.deg2rad(PUMA560_Q_SEED_DEG)
+
+
+# --------------------------------------------------------------------------------------------------
+# Reference
+# --------------------------------------------------------------------------------------------------
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float, copy=True)
+    a.setflags(write=False)
+    return a
+
+
+@dataclasses.dataclass(frozen=True)
+class Reference:
+    """A sampled joint reference with its offline nominal torques.
+
+    All arrays are read-only copies.
+    """
+
+    h: float
+    """Sampling period [s]."""
+    t: np.ndarray
+    """(N,) sample times [s], ``t[k] = t[0] + k h``."""
+    q: np.ndarray
+    """(N, n) desired joint positions [rad]."""
+    qd: np.ndarray
+    """(N, n) desired joint velocities [rad/s]."""
+    qdd: np.ndarray
+    """(N, n) desired joint accelerations [rad/s^2]."""
+    tau: np.ndarray
+    """(N, n) nominal torques tau_N = RNEA(q, qd, qdd) with armature [N m]."""
+    waypoints: np.ndarray
+    """(P, 3) task-space points of the ``"ee"`` frame [m] (P may be 0 for an external reference)."""
+
+    def __post_init__(self) -> None:
+        h = float(self.h)
+        if not np.isfinite(h) or h <= 0.0:
+            raise TrajectoryError(f"h: the sampling period must be finite and > 0 s, got {self.h!r}")
+        object.__setattr__(self, "h", h)
+        t = _readonly(self.t)
+        if t.ndim != 1 or t.size < 1:
+            raise TrajectoryError(f"t: expected a non-empty (N,) array, got shape {t.shape}")
+        N = t.size
+        arrays = {}
+        for name in ("q", "qd", "qdd", "tau"):
+            a = _readonly(getattr(self, name))
+            if a.ndim != 2 or a.shape[0] != N:
+                raise TrajectoryError(f"{name}: expected shape ({N}, n), got {a.shape}")
+            arrays[name] = a
+        n = arrays["q"].shape[1]
+        for name, a in arrays.items():
+            if a.shape[1] != n:
+                raise TrajectoryError(f"{name}: expected shape ({N}, {n}), got {a.shape}")
+            if not np.all(np.isfinite(a)):
+                raise TrajectoryError(f"{name}: contains non-finite values")
+        w = _readonly(np.asarray(self.waypoints, dtype=float).reshape(-1, 3) if np.size(self.waypoints) else np.zeros((0, 3)))
+        object.__setattr__(self, "t", t)
+        for name, a in arrays.items():
+            object.__setattr__(self, name, a)
+        object.__setattr__(self, "waypoints", w)
+
+    @property
+    def n_samples(self) -> int:
+        """Number of samples N."""
+        return int(self.t.size)
+
+    @property
+    def n_joints(self) -> int:
+        """Number of joints n."""
+        return int(self.q.shape[1])
+
+    @property
+    def duration(self) -> float:
+        """``t[-1] - t[0]`` [s]."""
+        return float(self.t[-1] - self.t[0])
+
+    def index(self, t: float) -> int:
+        """Index of the sample nearest to time ``t`` [s], clipped to ``[0, N-1]``."""
+        k = int(np.rint((float(t) - float(self.t[0])) / self.h))
+        return min(max(k, 0), self.n_samples - 1)
+
+    def state(self, t: float) -> np.ndarray:
+        """Stacked nominal state ``x_N = [q; qd]`` (2n,) at the sample nearest to ``t``."""
+        k = self.index(t)
+        return np.concatenate([self.q[k], self.qd[k]])
+
+    @classmethod
+    def from_joint_samples(
+        cls,
+        model: pin.Model,
+        h: float,
+        q: np.ndarray,
+        qd: np.ndarray,
+        qdd: np.ndarray,
+        waypoints: np.ndarray | None = None,
+        t0: float = 0.0,
+    ) -> "Reference":
+        """Wrap an externally given joint reference; tau_N is computed by RNEA (with armature).
+
+        Parameters
+        ----------
+        model : pinocchio.Model
+            ``nq == nv == n``.
+        h : float
+            Sampling period [s] (> 0).
+        q, qd, qdd : (N, n) array_like [rad, rad/s, rad/s^2]
+        waypoints : (P, 3) array_like, optional
+            Task-space points to remember [m]; default none (P = 0).
+        t0 : float
+            Time of the first sample [s].
+
+        Raises
+        ------
+        TrajectoryError
+            ``h`` not > 0, or arrays of the wrong shape (the message names the argument).
+        """
+        h = _check_h(h)
+        n = model.nv
+        arrs = []
+        for name, a in (("q", q), ("qd", qd), ("qdd", qdd)):
+            a = np.asarray(a, dtype=float)
+            if a.ndim == 1 and n == 1:
+                a = a[:, None]
+            if a.ndim != 2 or a.shape[1] != n or a.shape[0] < 1:
+                raise TrajectoryError(f"{name}: expected shape (N, {n}), got {a.shape}")
+            if not np.all(np.isfinite(a)):
+                raise TrajectoryError(f"{name}: contains non-finite values")
+            arrs.append(a)
+        q, qd, qdd = arrs
+        if not (q.shape == qd.shape == qdd.shape):
+            raise TrajectoryError(f"qd, qdd: shapes {qd.shape}, {qdd.shape} differ from q's {q.shape}")
+        if model.nq != model.nv:
+            raise TrajectoryError("model: only nq == nv models are supported")
+        tau = nominal_torques(model, q, qd, qdd)
+        if waypoints is None:
+            waypoints = np.zeros((0, 3))
+        else:
+            waypoints = _check_waypoints(waypoints)
+        t = t0 + h * np.arange(q.shape[0])
+        return cls(h=h, t=t, q=q, qd=qd, qdd=qdd, tau=tau, waypoints=waypoints)
+
+
+def nominal_torques(model: pin.Model, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+    """tau_N = RNEA(q, qd, qdd) row by row (Pinocchio's RNEA includes ``model.armature``).
+
+    Parameters
+    ----------
+    q, qd, qdd : (N, n) ndarray
+
+    Returns
+    -------
+    tau : (N, n) ndarray [N m]
+    """
+    data = model.createData()
+    tau = np.empty_like(q)
+    for k in range(q.shape[0]):
+        tau[k] = pin.rnea(model, data, q[k], qd[k], qdd[k])
+    return tau
+
+
+# --------------------------------------------------------------------------------------------------
+# Pick-and-place
+# --------------------------------------------------------------------------------------------------
+
+
+def quintic(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Quintic time scaling ``sigma = 10 s^3 - 15 s^4 + 6 s^5`` and its first two derivatives in ``s``.
+
+    Parameters
+    ----------
+    s : ndarray
+        Normalised time in [0, 1] (clipped).
+
+    Returns
+    -------
+    sigma, dsigma, ddsigma : ndarray
+        Same shape as ``s``; ``sigma(0)=0``, ``sigma(1)=1``, first and second derivatives zero at both ends.
+    """
+    s = np.clip(np.asarray(s, dtype=float), 0.0, 1.0)
+    return (
+        s**3 * (10.0 - 15.0 * s + 6.0 * s**2),
+        30.0 * s**2 * (1.0 - s) ** 2,
+        60.0 * s * (1.0 - s) * (1.0 - 2.0 * s),
+    )
+
+
+def _check_h(h: float) -> float:
+    try:
+        hf = float(h)
+    except (TypeError, ValueError) as exc:
+        raise TrajectoryError(f"h: expected a number [s], got {h!r}") from exc
+    if not np.isfinite(hf) or hf <= 0.0:
+        raise TrajectoryError(f"h: the sampling period must be finite and > 0 s, got {h!r}")
+    return hf
+
+
+def _check_waypoints(waypoints: np.ndarray) -> np.ndarray:
+    w = np.asarray(waypoints, dtype=float)
+    if w.ndim != 2 or w.shape[1] != 3 or w.shape[0] < 1:
+        raise TrajectoryError(f"waypoints: expected a (P, 3) array of points [m], got shape {w.shape}")
+    if not np.all(np.isfinite(w)):
+        raise TrajectoryError("waypoints: contains non-finite values")
+    return w
+
+
+def _per_item(value: float | Sequence[float], count: int, name: str, strict_positive: bool) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(count, float(arr))
+    if arr.shape != (count,):
+        raise TrajectoryError(f"{name}: expected a number or {count} numbers [s], got shape {arr.shape}")
+    bad = ~np.isfinite(arr) | ((arr <= 0.0) if strict_positive else (arr < 0.0))
+    if np.any(bad):
+        cond = "> 0" if strict_positive else ">= 0"
+        raise TrajectoryError(f"{name}: every value must be finite and {cond} s, got {arr.tolist()}")
+    return arr
+
+
+class _IK:
+    """Damped-least-squares pose IK of one frame (log6 error in the frame's LOCAL coordinates)."""
+
+    def __init__(self, model: pin.Model, frame: str, tol: float = 1e-10, damping: float = 1e-8):
+        self.model = model
+        self.data = model.createData()
+        self.fid = model.getFrameId(frame)
+        self.tol = tol
+        self.damping = damping
+
+    def error(self, q: np.ndarray, target: pin.SE3) -> np.ndarray:
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return pin.log6(self.data.oMf[self.fid].actInv(target)).vector
+
+    def solve(self, q0: np.ndarray, target: pin.SE3, max_iter: int) -> tuple[np.ndarray, float]:
+        """Newton/DLS iterations from ``q0``; returns ``(q, |error|)``."""
+        model, data = self.model, self.data
+        q = q0.copy()
+        err = self.error(q, target)
+        nerr = float(np.linalg.norm(err))
+        lam = self.damping
+        for _ in range(max_iter):
+            if nerr < self.tol:
+                break
+            J = pin.computeFrameJacobian(model, data, q, self.fid, pin.LOCAL)
+            # d/dq log6(M^-1 T) = -Jlog6(T^-1 M) J_local  (Pinocchio's IK example)
+            Jt = -pin.Jlog6(target.actInv(data.oMf[self.fid])) @ J
+            A = Jt @ Jt.T + lam * np.eye(6)
+            dq = -Jt.T @ np.linalg.solve(A, err)
+            # limit the step (far-away seeds), then accept if the error decreases
+            step = float(np.max(np.abs(dq)))
+            if step > 0.5:
+                dq *= 0.5 / step
+            q_new = pin.integrate(model, q, dq)
+            err_new = self.error(q_new, target)
+            n_new = float(np.linalg.norm(err_new))
+            if n_new < nerr:
+                q, err, nerr = q_new, err_new, n_new
+                lam = max(lam * 0.1, self.damping)
+            else:
+                lam = min(lam * 100.0, 1e2)
+                self.error(q, target)  # restore data for q
+        return q, nerr
+
+
+def pick_and_place(
+    model: pin.Model,
+    waypoints: np.ndarray | None = None,
+    segment_time: float | Sequence[float] = DEFAULT_SEGMENT_TIME,
+    dwell: float | Sequence[float] = DEFAULT_DWELL,
+    h: float = 0.001,
+    q_seed: np.ndarray | None = None,
+    rotation: np.ndarray | None = None,
+    closed: bool = True,
+    frame: str = "ee",
+) -> Reference:
+    """A pick-and-place reference joining task-space points by straight Cartesian segments.
+
+    The ``frame`` origin moves on straight lines P1 -> P2 -> ... -> PP (-> P1 if ``closed``) with the
+    quintic scaling of :func:`quintic`, holding the fixed orientation ``rotation``; it rests at each
+    point for the given dwell.  Joint positions by DLS IK warm-started from the previous sample
+    (residual <= 1e-9 m and rad), ``qd = J^-1 xdot``, ``qdd = J^-1 (xddot - Jdot qd)`` (LOCAL_WORLD_ALIGNED
+    frame Jacobian; pseudo-inverse if ``n != 6``), ``tau = RNEA(q, qd, qdd)`` with armature.
+
+    Parameters
+    ----------
+    model : pinocchio.Model
+        Any arm with ``nq == nv`` and a frame named ``frame``.
+    waypoints : (P, 3) array_like [m], optional
+        Task-space points in the world frame.  Default (only for the PUMA-560, ``model.name ==
+        "puma560"``): :func:`puma560_waypoints`.
+    segment_time : float or (S,) array_like [s]
+        Duration of each segment, S = P (closed) or P - 1.
+    dwell : float or (S + 1,) array_like [s]
+        Rest before the first segment, between segments and after the last one.
+    h : float
+        Sampling period [s] (> 0).
+    q_seed : (n,) array_like [rad], optional
+        IK seed for the first point; default the PUMA-560 first pose, or the model's neutral
+        configuration.
+    rotation : (3, 3) array_like, optional
+        Fixed world orientation of ``frame``; default its orientation at ``q_seed``.
+    closed : bool
+        Return to the first point at the end.
+    frame : str
+        Name of the tool frame.
+
+    Returns
+    -------
+    Reference
+
+    Raises
+    ------
+    TrajectoryError
+        An invalid argument (the message names it), or a path sample outside the joint limits.
+    IKError
+        A waypoint or a path sample that the IK cannot reach (error > 1e-9 after the iterations).
+    """
+    h = _check_h(h)
+    if model.nq != model.nv:
+        raise TrajectoryError("model: only nq == nv models are supported")
+    if not model.existFrame(frame):
+        raise TrajectoryError(f"frame: model has no frame {frame!r}")
+    n = model.nv
+    is_puma = model.name == "puma560" and n == 6
+    if waypoints is None:
+        if not is_puma:
+            raise TrajectoryError(f"waypoints: required for model {model.name!r} (defaults exist only for the PUMA-560)")
+        w, r_def, qs_def = puma560_waypoints(model)
+        if q_seed is None:
+            q_seed = qs_def
+        if rotation is None:
+            rotation = r_def
+    else:
+        w = _check_waypoints(waypoints)
+    if q_seed is None:
+        q_seed = np.deg2rad(PUMA560_Q_SEED_DEG) if is_puma else pin.neutral(model)
+    q_seed = np.asarray(q_seed, dtype=float)
+    if q_seed.shape != (n,) or not np.all(np.isfinite(q_seed)):
+        raise TrajectoryError(f"q_seed: expected {n} finite joint angles [rad], got shape {q_seed.shape}")
+
+    ik = _IK(model, frame)
+    data = ik.data
+    if rotation is None:
+        pin.framesForwardKinematics(model, data, q_seed)
+        rotation = data.oMf[ik.fid].rotation.copy()
+    R = np.asarray(rotation, dtype=float)
+    if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-8) or np.linalg.det(R) < 0:
+        raise TrajectoryError("rotation: expected a (3, 3) rotation matrix")
+
+    pts = np.vstack([w, w[:1]]) if closed and w.shape[0] > 1 else w
+    S = pts.shape[0] - 1
+    if S < 1:
+        raise TrajectoryError(f"waypoints: need at least 2 points, got {w.shape[0]}")
+    T = _per_item(segment_time, S, "segment_time", strict_positive=True)
+    D = _per_item(dwell, S + 1, "dwell", strict_positive=False)
+
+    # Phase boundaries: dwell0, seg0, dwell1, seg1, ..., segS-1, dwellS
+    starts = D[0] + np.concatenate([[0.0], np.cumsum(T[:-1] + D[1:-1])])  # segment start times
+    total = float(D.sum() + T.sum())
+    N = int(np.floor(total / h + 1e-9)) + 1
+    t = h * np.arange(N)
+
+    # Cartesian path (position, velocity, acceleration) of the frame origin
+    p = np.empty((N, 3))
+    v = np.zeros((N, 3))
+    a = np.zeros((N, 3))
+    seg = np.full(N, -1, dtype=int)  # -1: dwell
+    p[:] = pts[0]
+    for i in range(S):
+        t0, t1 = starts[i], starts[i] + T[i]
+        after = t >= t1
+        p[after] = pts[i + 1]
+        inside = (t > t0) & (t < t1)
+        s = (t[inside] - t0) / T[i]
+        sig, dsig, ddsig = quintic(s)
+        dp = pts[i + 1] - pts[i]
+        p[inside] = pts[i] + sig[:, None] * dp
+        v[inside] = (dsig / T[i])[:, None] * dp
+        a[inside] = (ddsig / T[i] ** 2)[:, None] * dp
+        seg[inside] = i
+
+    # IK at the first point from the seed
+    q_prev, e = ik.solve(q_seed, pin.SE3(R, pts[0]), max_iter=500)
+    if e > 1e-9:
+        raise IKError(f"waypoints: point 0 {pts[0].tolist()} is unreachable with the given rotation (IK error {e:.2e})")
+
+    lo, hi = model.lowerPositionLimit, model.upperPositionLimit
+    q = np.empty((N, n))
+    qd = np.zeros((N, n))
+    qdd = np.zeros((N, n))
+    zero = np.zeros(n)
+    fid = ik.fid
+    waypoint_q = q_prev
+    for k in range(N):
+        if seg[k] < 0:
+            # dwell at the current point: reuse the converged configuration
+            if k > 0 and seg[k - 1] >= 0:
+                i = seg[k - 1]
+                waypoint_q, e = ik.solve(q_prev, pin.SE3(R, pts[i + 1]), max_iter=100)
+                if e > 1e-9:
+                    raise IKError(f"waypoints: point {(i + 1) % w.shape[0]} {pts[i + 1].tolist()} is unreachable (IK error {e:.2e})")
+            q[k] = waypoint_q
+            q_prev = waypoint_q
+            continue
+        target = pin.SE3(R, p[k])
+        qk, e = ik.solve(q_prev, target, max_iter=100)
+        if e > 1e-9:
+            raise IKError(
+                f"waypoints: the segment from point {seg[k]} to point {(seg[k] + 1) % w.shape[0]} is unreachable "
+                f"at t = {t[k]:.3f} s (IK error {e:.2e}); check the points, the rotation and the seed"
+            )
+        # differential IK (task velocity: linear p_dot, angular 0, in LOCAL_WORLD_ALIGNED)
+        J = pin.computeFrameJacobian(model, data, qk, fid, pin.LOCAL_WORLD_ALIGNED)
+        Jinv = np.linalg.inv(J) if n == 6 else np.linalg.pinv(J)
+        xdot = np.concatenate([v[k], np.zeros(3)])
+        qdk = Jinv @ xdot
+        pin.forwardKinematics(model, data, qk, qdk, zero)
+        pin.updateFramePlacements(model, data)
+        bias = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL_WORLD_ALIGNED).vector
+        xddot = np.concatenate([a[k], np.zeros(3)])
+        q[k] = qk
+        qd[k] = qdk
+        qdd[k] = Jinv @ (xddot - bias)
+        q_prev = qk
+
+    margin = 1e-9
+    below = q < lo - margin
+    above = q > hi + margin
+    if np.any(below) or np.any(above):
+        k, j = np.argwhere(below | above)[0]
+        raise TrajectoryError(
+            f"waypoints: the path leaves joint {j}'s limits [{lo[j]:.3f}, {hi[j]:.3f}] rad at t = {t[k]:.3f} s (q = {q[k, j]:.3f})"
+        )
+    tau = nominal_torques(model, q, qd, qdd)
+    return Reference(h=h, t=t, q=q, qd=qd, qdd=qdd, tau=tau, waypoints=w)
+
+
+@functools.lru_cache(maxsize=8)
+def default_reference(model_name: str = "puma560", h: float = 0.001) -> Reference:
+    """The default pick-and-place of :func:`pick_and_place` for a named robot, cached per process.
+
+    Parameters
+    ----------
+    model_name : str
+        Only ``"puma560"`` has default waypoints.
+    h : float
+        Sampling period [s].
+    """
+    from riapc import robots
+
+    if str(model_name).lower() != "puma560":
+        raise TrajectoryError(f"model_name: default waypoints exist only for 'puma560', got {model_name!r}")
+    return pick_and_place(robots.puma560(), h=h)
+
+
+def summary(reference: Reference, model: pin.Model, tau_max: np.ndarray | None = None) -> str:
+    """A human-readable report: timings, speed at the disturbance instants, joint and torque margins."""
+    tau_max = np.asarray(model.effortLimit if tau_max is None else tau_max, dtype=float)
+    lo, hi = model.lowerPositionLimit, model.upperPositionLimit
+    qmin, qmax = reference.q.min(axis=0), reference.q.max(axis=0)
+    tmax = np.abs(reference.tau).max(axis=0)
+    lines = [
+        f"samples N = {reference.n_samples}, h = {reference.h} s, duration = {reference.duration:.3f} s",
+        "waypoints [m]:",
+        *[f"  P{i + 1} = {np.round(p, 4).tolist()}" for i, p in enumerate(reference.waypoints)],
+        "joint range used [deg]: " + ", ".join(f"[{a:.1f}, {b:.1f}]" for a, b in zip(np.rad2deg(qmin), np.rad2deg(qmax))),
+        "distance to joint limits [deg]: "
+        + ", ".join(f"{m:.1f}" for m in np.rad2deg(np.minimum(qmin - lo, hi - qmax))),
+        "max |tau_N| [N m]: " + ", ".join(f"{x:.2f}" for x in tmax),
+        "max |tau_N| / tau_M [%]: " + ", ".join(f"{100 * x:.1f}" for x in tmax / tau_max),
+        "max |qd| [rad/s]: " + ", ".join(f"{x:.3f}" for x in np.abs(reference.qd).max(axis=0)),
+        "max |qdd| [rad/s^2]: " + ", ".join(f"{x:.3f}" for x in np.abs(reference.qdd).max(axis=0)),
+    ]
+    for td in DISTURBANCE_TIMES:
+        k = reference.index(td)
+        lines.append(f"|qd(t={td})| = {np.linalg.norm(reference.qd[k]):.4f} rad/s")
+    if reference.n_joints == 6 and model.name == "puma560":
+        lines.append(f"min |q5| (wrist singularity at 0) [deg]: {np.rad2deg(np.abs(reference.q[:, 4]).min()):.1f}")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":  # pragma: no cover - a report for docs/reference.md
+    import time
+
+    from riapc import robots
+
+    _m = robots.puma560()
+    _t0 = time.perf_counter()
+    _ref = pick_and_place(_m)
+    print(f"built in {time.perf_counter() - _t0:.2f} s")
+    print(summary(_ref, _m))
