@@ -475,7 +475,7 @@ def pick_and_place(
         s = (t[inside] - t0) / T[i]
         sig, dsig, ddsig = quintic(s)
         dp = pts[i + 1] - pts[i]
-        p[inside] = pts[i] + sig[:, None] * dp
+        p[inside] = pts[i] + (sig[:, None]+1e-5) * dp
         v[inside] = (dsig / T[i])[:, None] * dp
         a[inside] = (ddsig / T[i] ** 2)[:, None] * dp
         seg[inside] = i
@@ -536,21 +536,33 @@ def pick_and_place(
     return Reference(h=h, t=t, q=q, qd=qd, qdd=qdd, tau=tau, waypoints=w)
 
 
-@functools.lru_cache(maxsize=8)
 def default_reference(model_name: str = "puma560", h: float = 0.001) -> Reference:
     """The default pick-and-place of :func:`pick_and_place` for a named robot, cached per process.
+
+    The result is immutable (read-only arrays) and shared by all callers with the same arguments.
 
     Parameters
     ----------
     model_name : str
-        Only ``"puma560"`` has default waypoints.
+        Only ``"puma560"`` (any case) has default waypoints.
     h : float
-        Sampling period [s].
+        Sampling period [s] (> 0).
+
+    Raises
+    ------
+    TrajectoryError
+        Another robot name, or ``h`` not > 0.
     """
+    name = str(model_name).lower()
+    if name != "puma560":
+        raise TrajectoryError(f"model_name: default waypoints exist only for 'puma560', got {model_name!r}")
+    return _default_reference(name, _check_h(h))
+
+
+@functools.lru_cache(maxsize=8)
+def _default_reference(model_name: str, h: float) -> Reference:
     from riapc import robots
 
-    if str(model_name).lower() != "puma560":
-        raise TrajectoryError(f"model_name: default waypoints exist only for 'puma560', got {model_name!r}")
     return pick_and_place(robots.puma560(), h=h)
 
 
