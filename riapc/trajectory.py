@@ -475,7 +475,7 @@ def pick_and_place(
         s = (t[inside] - t0) / T[i]
         sig, dsig, ddsig = quintic(s)
         dp = pts[i + 1] - pts[i]
-        p[inside] = pts[i] + (sig[:, None]+1e-5) * dp
+        p[inside] = pts[i] + sig[:, None] * dp
         v[inside] = (dsig / T[i])[:, None] * dp
         a[inside] = (ddsig / T[i] ** 2)[:, None] * dp
         seg[inside] = i
