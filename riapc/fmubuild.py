@@ -1,0 +1,357 @@
+"""Build the riapc FMUs: run the pythonfmu CLI in a subprocess, then complete modelDescription.xml.
+
+pythonfmu 0.7.0 writes neither units nor ``ModelStructure/InitialUnknowns`` and leaves Boolean /
+Integer variables without a variability, so its FMUs fail ``fmpy validate`` as built.
+:func:`complete_model_description` fixes that from two module-level dicts that each
+``fmu_src`` script declares (read with :mod:`ast`, never imported here):
+
+``UNITS``
+    ``{base name: unit}``, base name = the variable name before ``[``, e.g. ``{"q": "rad"}``.
+``DISPLAY_UNITS``
+    ``{base name: display unit}``, e.g. ``{"q": "deg"}`` (optional).
+``DIRECT_FEEDTHROUGH``
+    ``False`` declares that no output depends directly on an input (optional).
+
+This module never imports pythonfmu or fmpy (see ``docs/architecture.md``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import importlib.resources
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import Iterable, Sequence
+from xml.dom import minidom
+from xml.etree import ElementTree as ET
+
+import riapc
+
+__all__ = [
+    "FmuBuildError",
+    "UNIT_DEFINITIONS",
+    "build",
+    "build_ssp",
+    "complete_model_description",
+    "fmu_src_dir",
+    "main",
+]
+
+#: FMI 2.0 unit definitions: name -> (SI base-unit exponents, display units {name: factor}).
+UNIT_DEFINITIONS: dict[str, tuple[dict[str, int], dict[str, float]]] = {
+    "rad": ({"rad": 1}, {"deg": 57.29577951308232}),
+    "rad/s": ({"rad": 1, "s": -1}, {"deg/s": 57.29577951308232}),
+    "rad/s2": ({"rad": 1, "s": -2}, {"deg/s2": 57.29577951308232}),
+    "N.m": ({"kg": 1, "m": 2, "s": -2}, {}),
+    "kg": ({"kg": 1}, {}),
+    "m": ({"m": 1}, {"mm": 1000.0}),
+    "s": ({"s": 1}, {"ms": 1000.0}),
+}
+
+#: Order of the child elements of fmiModelDescription in the FMI 2.0 schema.
+_MD_ORDER = (
+    "ModelExchange",
+    "CoSimulation",
+    "UnitDefinitions",
+    "TypeDefinitions",
+    "LogCategories",
+    "DefaultExperiment",
+    "VendorAnnotations",
+    "ModelVariables",
+    "ModelStructure",
+)
+
+
+class FmuBuildError(ValueError):
+    """A script, an output folder or an FMU that cannot be built or completed (message names it)."""
+
+
+def fmu_src_dir() -> Path:
+    """The folder holding the FMU scripts: the installed ``riapc.fmu_src`` or the repo's ``fmu_src``."""
+    try:
+        res = importlib.resources.files("riapc.fmu_src")
+        path = Path(str(res))
+        if (path / "puma560_plant.py").is_file():
+            return path
+    except (ModuleNotFoundError, TypeError):
+        pass
+    repo = Path(riapc.__file__).resolve().parent.parent / "fmu_src"
+    if (repo / "puma560_plant.py").is_file():
+        return repo
+    raise FmuBuildError("fmu_src: neither the package riapc.fmu_src nor the repository's fmu_src/ holds puma560_plant.py")
+
+
+def _script_constants(script: Path) -> dict[str, object]:
+    """Module-level ``UNITS``, ``DISPLAY_UNITS``, ``DIRECT_FEEDTHROUGH`` literals of ``script``."""
+    tree = ast.parse(script.read_text(encoding="utf-8"), filename=str(script))
+    out: dict[str, object] = {}
+    for node in tree.body:
+        targets = []
+        if isinstance(node, ast.Assign):
+            targets = [t.id for t in node.targets if isinstance(t, ast.Name)]
+            value = node.value
+        elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and node.value is not None:
+            targets = [node.target.id]
+            value = node.value
+        for name in targets:
+            if name in ("UNITS", "DISPLAY_UNITS", "DIRECT_FEEDTHROUGH"):
+                try:
+                    out[name] = ast.literal_eval(value)
+                except ValueError as exc:
+                    raise FmuBuildError(f"{script}: {name} must be a literal") from exc
+    return out
+
+
+def _base_name(name: str) -> str:
+    return name.split("[", 1)[0]
+
+
+def complete_model_description(
+    xml: bytes,
+    units: dict[str, str],
+    display_units: dict[str, str] | None = None,
+    direct_feedthrough: bool | None = None,
+) -> bytes:
+    """Complete a pythonfmu modelDescription.xml so that it validates.
+
+    Parameters
+    ----------
+    xml : bytes
+        The modelDescription.xml written by pythonfmu.
+    units : dict
+        ``{variable base name: unit}``; every unit must be a key of :data:`UNIT_DEFINITIONS`.
+    display_units : dict, optional
+        ``{variable base name: display unit}`` (must be a display unit of that variable's unit).
+    direct_feedthrough : bool, optional
+        ``False``: outputs get ``dependencies=""`` (no direct dependency on inputs).
+
+    Returns
+    -------
+    bytes
+        The completed, pretty-printed XML (UTF-8).
+
+    Raises
+    ------
+    FmuBuildError
+        Unknown unit, unparsable XML.
+    """
+    display_units = display_units or {}
+    try:
+        root = ET.fromstring(xml)
+    except ET.ParseError as exc:
+        raise FmuBuildError(f"xml: not a model description ({exc})") from exc
+    mv = root.find("ModelVariables")
+    if mv is None:
+        raise FmuBuildError("xml: no ModelVariables element")
+    used: set[str] = set()
+    outputs: list[int] = []
+    initial_unknowns: list[int] = []
+    for index, sv in enumerate(mv.findall("ScalarVariable"), start=1):
+        name = sv.get("name", "")
+        base = _base_name(name)
+        causality = sv.get("causality", "local")
+        if not sv.get("description"):
+            sv.set("description", name)
+        typed = next(iter(sv), None)
+        if typed is None:
+            raise FmuBuildError(f"xml: variable {name!r} has no type element")
+        if typed.tag == "Real":
+            unit = units.get(base)
+            if unit is not None:
+                if unit not in UNIT_DEFINITIONS:
+                    raise FmuBuildError(f"units[{base!r}]: unknown unit {unit!r}; known: {sorted(UNIT_DEFINITIONS)}")
+                typed.set("unit", unit)
+                used.add(unit)
+                du = display_units.get(base)
+                if du is not None:
+                    if du not in UNIT_DEFINITIONS[unit][1]:
+                        raise FmuBuildError(f"display_units[{base!r}]: {du!r} is not a display unit of {unit!r}")
+                    typed.set("displayUnit", du)
+        elif sv.get("variability") is None:
+            sv.set("variability", "fixed" if causality in ("parameter", "calculatedParameter") else "discrete")
+        if causality == "output":
+            outputs.append(index)
+            if sv.get("initial", "calculated") in ("calculated", "approx"):
+                initial_unknowns.append(index)
+        elif causality == "calculatedParameter":
+            initial_unknowns.append(index)
+
+    # UnitDefinitions
+    for old in root.findall("UnitDefinitions"):
+        root.remove(old)
+    if used:
+        ud = ET.Element("UnitDefinitions")
+        for unit in UNIT_DEFINITIONS:
+            if unit not in used:
+                continue
+            base_exp, displays = UNIT_DEFINITIONS[unit]
+            u = ET.SubElement(ud, "Unit", name=unit)
+            ET.SubElement(u, "BaseUnit", {k: str(v) for k, v in base_exp.items()})
+            for du, factor in displays.items():
+                ET.SubElement(u, "DisplayUnit", name=du, factor=repr(factor))
+        root.append(ud)
+
+    # ModelStructure
+    for old in root.findall("ModelStructure"):
+        root.remove(old)
+    ms = ET.Element("ModelStructure")
+    if outputs:
+        out_el = ET.SubElement(ms, "Outputs")
+        for i in outputs:
+            attrib = {"index": str(i)}
+            if direct_feedthrough is False:
+                attrib["dependencies"] = ""
+            ET.SubElement(out_el, "Unknown", attrib)
+    if initial_unknowns:
+        iu = ET.SubElement(ms, "InitialUnknowns")
+        for i in initial_unknowns:
+            ET.SubElement(iu, "Unknown", index=str(i))
+    root.append(ms)
+
+    if root.find("DefaultExperiment") is None:
+        root.append(ET.Element("DefaultExperiment", startTime="0.0", stepSize="0.001"))
+
+    # Schema order of the children.
+    children = list(root)
+    for c in children:
+        root.remove(c)
+    rank = {tag: i for i, tag in enumerate(_MD_ORDER)}
+    for c in sorted(children, key=lambda e: rank.get(e.tag, len(rank))):
+        root.append(c)
+
+    text = ET.tostring(root, encoding="unicode")
+    pretty = minidom.parseString(text).toprettyxml(indent="  ", encoding="UTF-8")
+    # minidom inserts blank lines when re-indenting already-indented text
+    return b"\n".join(line for line in pretty.splitlines() if line.strip()) + b"\n"
+
+
+def _rewrite_member(fmu: Path, member: str, data: bytes) -> None:
+    """Replace one member of the zip ``fmu`` atomically (temp zip in the same folder + os.replace)."""
+    fd, tmp = tempfile.mkstemp(suffix=".fmu.tmp", dir=str(fmu.parent))
+    os.close(fd)
+    try:
+        with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zout:
+            for item in zin.infolist():
+                if item.filename == member:
+                    continue
+                zout.writestr(item, zin.read(item.filename))
+            zout.writestr(member, data)
+        os.replace(tmp, fmu)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _pythonpath_env() -> dict[str, str]:
+    env = dict(os.environ)
+    root = str(Path(riapc.__file__).resolve().parent.parent)
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    return env
+
+
+def build(script: Path, out_dir: Path, extra_files: Iterable[Path] = ()) -> Path:
+    """Build one FMU from a pythonfmu script and complete its model description.
+
+    Parameters
+    ----------
+    script : Path
+        A ``fmu_src`` script defining one ``Fmi2Slave`` subclass (and ``UNITS``).
+    out_dir : Path
+        Output folder (created); the FMU is ``out_dir/<ClassName>.fmu``.
+    extra_files : iterable of Path
+        Project files bundled into the FMU's ``resources/`` besides the ``riapc`` package and
+        ``fmu_src/requirements.txt`` (always added).
+
+    Returns
+    -------
+    Path
+        The FMU.
+
+    Raises
+    ------
+    FmuBuildError
+        Missing script, pythonfmu failing (its output is in the message).
+    """
+    script = Path(script).resolve()
+    if not script.is_file():
+        raise FmuBuildError(f"script: {script} does not exist")
+    out_dir = Path(out_dir).resolve()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    pkg = Path(riapc.__file__).resolve().parent
+    files: list[Path] = [pkg]
+    req = script.parent / "requirements.txt"
+    if req.is_file():
+        files.append(req)
+    files += [Path(f).resolve() for f in extra_files]
+    with tempfile.TemporaryDirectory(prefix="riapc_fmubuild_") as tmp:
+        # pythonfmu names the FMU after the class; build into a scratch folder, then move.
+        cmd = [
+            sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d", tmp,
+            "--handle-state", "--serialize-state", *map(str, files),
+        ]  # fmt: skip
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=_pythonpath_env(), cwd=tmp)
+        built = sorted(Path(tmp).glob("*.fmu"))
+        if proc.returncode != 0 or len(built) != 1:
+            raise FmuBuildError(
+                f"script: pythonfmu build of {script.name} failed (exit {proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
+            )
+        fmu = out_dir / built[0].name
+        shutil.move(str(built[0]), str(fmu))
+    consts = _script_constants(script)
+    with zipfile.ZipFile(fmu) as z:
+        xml = z.read("modelDescription.xml")
+    fixed = complete_model_description(
+        xml,
+        dict(consts.get("UNITS", {})),  # type: ignore[arg-type]
+        dict(consts.get("DISPLAY_UNITS", {})),  # type: ignore[arg-type]
+        consts.get("DIRECT_FEEDTHROUGH"),  # type: ignore[arg-type]
+    )
+    _rewrite_member(fmu, "modelDescription.xml", fixed)
+    return fmu
+
+
+def build_ssp(plant_fmu: Path, controller_fmu: Path, out: Path) -> Path:
+    """Package the closed loop as an SSP (not implemented yet: hook for the cosim engineer).
+
+    Raises
+    ------
+    NotImplementedError
+        Always, for now; :func:`main` skips the SSP while it does.
+    """
+    raise NotImplementedError("build_ssp: the closed-loop SSP is not implemented yet")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``build_fmu.py [-d DIST]``: build PUMA560Plant.fmu (and RIAPCController.fmu if its script exists).
+
+    Returns
+    -------
+    int
+        Process exit code (0 on success).
+    """
+    parser = argparse.ArgumentParser(prog="build_fmu.py", description=main.__doc__)
+    parser.add_argument("-d", "--dist", type=Path, default=Path("dist"), help="output folder (default: dist)")
+    args = parser.parse_args(argv)
+    src = fmu_src_dir()
+    plant = build(src / "puma560_plant.py", args.dist)
+    print(f"built {plant}")
+    controller_script = src / "riapc_controller.py"
+    if controller_script.is_file():
+        controller = build(controller_script, args.dist)
+        print(f"built {controller}")
+        try:
+            ssp = build_ssp(plant, controller, args.dist / "closed_loop.ssp")
+            print(f"built {ssp}")
+        except NotImplementedError:
+            pass
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
