@@ -57,7 +57,7 @@ class IKError(TrajectoryError):
 #: P1..P4.  Upper arm within ~25 deg of vertical and forearm raised, so the gravity torque on joints
 #: 2 and 3 stays far below tau_M; ``q5`` far from the wrist singularity ``q5 = 0``.  Only the
 #: positions are used (the wrist angles of P2..P4 follow from the fixed orientation of P1).  The
-#: wrist centre (= {6}'s origin, as d6 = 0) stays >= 0.15 m from the shoulder singularity and the
+#: wrist centre (= {6}'s origin, as d6 = 0) stays >= 0.12 m from the shoulder singularity and the
 #: elbow is bent by >= 30 deg (q3 = -90 deg is the stretched arm).
 PUMA560_POSES_DEG = np.array(
     [
