@@ -262,3 +262,22 @@ def test_two_instances_and_reset(plant_fmu, plant_fmu_dir):
     finally:
         a.close()
         b.close()
+
+
+def test_complete_model_description_rejects_unknown_unit():
+    from riapc.fmubuild import FmuBuildError, complete_model_description
+
+    xml = (
+        b'<fmiModelDescription fmiVersion="2.0" modelName="M" guid="g"><CoSimulation modelIdentifier="M"/>'
+        b'<ModelVariables><ScalarVariable name="x[1]" valueReference="0" causality="output"><Real/></ScalarVariable>'
+        b'<ScalarVariable name="on" valueReference="1" causality="parameter"><Boolean start="true"/></ScalarVariable>'
+        b"</ModelVariables><ModelStructure/></fmiModelDescription>"
+    )
+    with pytest.raises(FmuBuildError, match="furlong"):
+        complete_model_description(xml, {"x": "furlong"})
+    root = ET.fromstring(complete_model_description(xml, {"x": "m"}, direct_feedthrough=False))
+    assert [c.tag for c in root] == ["CoSimulation", "UnitDefinitions", "DefaultExperiment", "ModelVariables", "ModelStructure"]
+    sv = root.find("ModelVariables").findall("ScalarVariable")
+    assert sv[0].find("Real").get("unit") == "m" and sv[1].get("variability") == "fixed"
+    assert root.find("ModelStructure/Outputs/Unknown").get("dependencies") == ""
+    assert root.find("ModelStructure/InitialUnknowns/Unknown").get("index") == "1"
