@@ -1,0 +1,145 @@
+"""Closed loop in the library (no FMI): controller + plant, the same sample order as the FMU master.
+
+Order of one period (the same in :mod:`riapc.cosim`): at :math:`t_k` the controller reads the
+measured :math:`q(t_k), \\dot q(t_k)` and sets :math:`\\tau_k`; the plant then integrates
+:math:`[t_k, t_k + h]` under :math:`\\tau_k` (zero-order hold, no extra delay).  A one-shot
+disturbance scheduled inside :math:`[t_k, t_k + h)` is applied by the plant at the start of that
+step, so the controller first sees it at :math:`t_{k+1}`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+__all__ = ["Trace", "simulate", "DivergenceError"]
+
+
+class DivergenceError(RuntimeError):
+    """The closed loop left the physically meaningful range; ``trace`` holds what was computed."""
+
+    def __init__(self, message: str, trace: "Trace") -> None:
+        super().__init__(message)
+        self.trace = trace
+
+
+@dataclasses.dataclass
+class Trace:
+    """Recorded closed-loop signals, one row per control period (row k is time t_k)."""
+
+    t: np.ndarray
+    """(N,) time [s]."""
+    q: np.ndarray
+    """(N, n) true joint positions at t_k [rad]."""
+    qd: np.ndarray
+    """(N, n) true joint velocities at t_k [rad/s]."""
+    q_ref: np.ndarray
+    """(N, n) reference positions at t_k [rad]."""
+    qd_ref: np.ndarray
+    """(N, n) reference velocities at t_k [rad/s]."""
+    tau: np.ndarray
+    """(N, n) commanded torque tau_k [N m]."""
+    tau_applied: np.ndarray
+    """(N, n) torque the actuators applied over [t_k, t_k + h] [N m]."""
+    saturated: np.ndarray
+    """(N,) bool: some joint's command was clipped."""
+    alpha: np.ndarray
+    """(N,) interpolation parameter."""
+    rho: np.ndarray
+    """(N,) uncertainty bound [N m]."""
+    feasible: np.ndarray
+    """(N,) bool: the LP (11) was feasible."""
+    ee_pos: np.ndarray
+    """(N, 3) end-effector position [m]."""
+    compute_s: np.ndarray
+    """(N,) controller wall time per step [s] (NaN where unknown, e.g. through an FMU)."""
+    meta: dict[str, Any] = dataclasses.field(default_factory=dict)
+    """Scenario, controller, engine, wall time, ..."""
+
+    @classmethod
+    def allocate(cls, steps: int, n: int, t0: float, h: float) -> "Trace":
+        """Zero-filled trace of ``steps`` rows."""
+        z = lambda *s: np.zeros((steps,) + s)  # noqa: E731
+        return cls(
+            t=t0 + h * np.arange(steps), q=z(n), qd=z(n), q_ref=z(n), qd_ref=z(n), tau=z(n),
+            tau_applied=z(n), saturated=np.zeros(steps, bool), alpha=z(), rho=z(),
+            feasible=np.ones(steps, bool), ee_pos=z(3), compute_s=np.full(steps, np.nan),
+        )
+
+    def truncated(self, rows: int) -> "Trace":
+        """The first ``rows`` rows (what was computed before a stop)."""
+        kw = {f.name: getattr(self, f.name)[:rows] for f in dataclasses.fields(self) if f.name != "meta"}
+        return Trace(**kw, meta=dict(self.meta, rows=rows))
+
+    @property
+    def error(self) -> np.ndarray:
+        """(N, n) position tracking error q_ref - q [rad]."""
+        return self.q_ref - self.q
+
+
+def simulate(
+    controller: Any,
+    plant: Any,
+    reference: Any,
+    t_start: float,
+    t_stop: float,
+    progress: Callable[[int, int], None] | None = None,
+    q_abs_max: float = 100.0,
+) -> Trace:
+    """Run ``controller`` against ``plant`` from ``t_start`` to ``t_stop`` (library engine).
+
+    Parameters
+    ----------
+    controller
+        Any object with ``step(t, q, qd) -> (tau, info)``.
+    plant : riapc.plant.Plant
+        Its time must equal ``t_start``.
+    reference : riapc.trajectory.Reference
+        For recording q_ref, qd_ref (and the sample time h).
+    t_start, t_stop : float
+        [s].
+    progress : callable, optional
+        ``progress(done, total)`` every 100 steps.
+    q_abs_max : float
+        Stop with :class:`DivergenceError` when ``|q|`` exceeds it [rad].
+
+    Returns
+    -------
+    Trace
+    """
+    h = reference.h
+    steps = int(round((t_stop - t_start) / h))
+    if steps < 1:
+        raise ValueError(f"t_stop: must exceed t_start by at least one sample, got {t_start} .. {t_stop}")
+    n = reference.q.shape[1]
+    tr = Trace.allocate(steps, n, t_start, h)
+    wall = time.perf_counter()
+    for k in range(steps):
+        t = tr.t[k]
+        q, qd = plant.measure()
+        tau, info = controller.step(t, q, qd)
+        tr.q[k] = plant.state.q
+        tr.qd[k] = plant.state.v
+        i = reference.index(t)
+        tr.q_ref[k] = reference.q[i]
+        tr.qd_ref[k] = reference.qd[i]
+        tr.ee_pos[k] = plant.ee_pos
+        tr.tau[k] = tau
+        tr.alpha[k] = info.alpha
+        tr.rho[k] = info.rho
+        tr.feasible[k] = info.feasible
+        tr.compute_s[k] = info.compute_s
+        plant.step(tau, h)
+        tr.tau_applied[k] = plant.tau_applied
+        tr.saturated[k] = plant.saturated
+        if not np.all(np.abs(plant.state.q) < q_abs_max) or not np.all(np.isfinite(plant.state.v)):
+            out = tr.truncated(k + 1)
+            out.meta["wall_s"] = time.perf_counter() - wall
+            raise DivergenceError(f"closed loop diverged at t = {t + h:.3f} s (|q| > {q_abs_max} rad)", out)
+        if progress is not None and (k % 100 == 0 or k == steps - 1):
+            progress(k + 1, steps)
+    tr.meta["wall_s"] = time.perf_counter() - wall
+    return tr

@@ -1,0 +1,242 @@
+"""Controllers on the PUMA-560: gains vs scipy along the run, tracking, constraints, rho gradient."""
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from riapc import plant as pl
+from riapc import robust, robots, trajectory
+from riapc.controllers import Controller, ControllerInputError, make_controller
+from riapc.settings import ControllerSettings, SettingsError
+from riapc.simulate import simulate
+
+
+@pytest.fixture(scope="module")
+def model():
+    return robots.puma560()
+
+
+@pytest.fixture(scope="module")
+def ref():
+    return trajectory.default_reference()
+
+
+def _plant(model, ref, t0, disturbances=()):
+    k = ref.index(t0)
+    p = pl.Plant(model, pl.PlantSettings(tau_max=np.array(robots.PUMA560_TAU_MAX), disturbances=disturbances),
+                 ref.q[k], ref.qd[k])
+    p.t = t0
+    return p
+
+
+def _jump(size=0.2, t=4.8):
+    return (pl.Disturbance(t, "position_jump", np.array([0, size, size, 0, 0, 0.0])),)
+
+
+@pytest.mark.parametrize("name", ["lq", "lq_robust", "iapc", "riapc"])
+def test_tracks_nominal_reference(model, ref, name):
+    # 1.5 s through the start of the first segment (the arm accelerates from t = 2 s).
+    c = make_controller(name, model, ref)
+    tr = simulate(c, _plant(model, ref, 1.5), ref, 1.5, 3.0)
+    err = np.abs(tr.error).max()
+    # Measured (this test's run): 1.0e-4 rad on joint 2 over 0..6 s for every controller
+    # (`python /tmp/run.py` equivalent: simulate(...) on 0..6 s).  Bound: 5e-4 rad.
+    assert err < 5e-4
+    assert not tr.saturated.any()
+    assert tr.feasible.all()
+
+
+def test_gains_exact_along_the_run(model, ref):
+    """One warm Newton step per step stays within 1e-6 (relative Frobenius) of scipy's DARE."""
+    s = ControllerSettings()
+    c = Controller("riapc", model, ref, s)
+    V, W = np.diag(s.state_weight), np.diag(s.input_weight)
+    p = _plant(model, ref, 4.6, _jump(0.1))
+    worst = [0.0, 0.0]
+    for k in range(400):  # 4.6 .. 5.0 s, through a 0.1 rad jump at 4.8 s
+        t = 4.6 + k * ref.h
+        q, qd = p.measure()
+        tau, _ = c.step(t, q, qd)
+        p.step(tau, ref.h)
+        if k % 4:
+            continue
+        A, B = c.model_matrices
+        K_lq, K_ml = c.gains
+        for i, (Q, R, K) in enumerate([(V, W, K_lq), (s.ml_state_factor * V, s.ml_input_factor * W, K_ml)]):
+            P = scipy.linalg.solve_discrete_are(A, B, Q, R)
+            K_ref = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+            worst[i] = max(worst[i], np.linalg.norm(K - K_ref) / np.linalg.norm(K_ref))
+    assert worst[0] < 1e-6 and worst[1] < 1e-6, worst
+    assert c.state.exact_solves <= 3  # the Newton step did the work, not the fallback
+
+
+def test_iapc_avoids_saturation_where_lq_saturates(model, ref):
+    runs = {}
+    for name in ("lq", "iapc"):
+        c = make_controller(name, model, ref)
+        runs[name] = simulate(c, _plant(model, ref, 4.7, _jump(0.2)), ref, 4.7, 5.3)
+    assert runs["lq"].saturated.sum() > 10
+    assert runs["iapc"].saturated.sum() == 0
+    assert runs["iapc"].feasible.all()
+    tm = np.array(robots.PUMA560_TAU_MAX)
+    assert np.all(np.abs(runs["iapc"].tau) <= tm)
+    # alpha rises after the jump and returns to 0.
+    a = runs["iapc"].alpha
+    assert a.max() > 0.3 and a[-50:].max() == 0.0
+
+
+def test_predicted_torques_within_bounds(model, ref):
+    """After a jump, every predicted torque j = 0..n_c at the chosen alpha is inside tau_M."""
+    s = ControllerSettings(horizon=10)
+    c = Controller("iapc", model, ref, s)
+    p = _plant(model, ref, 4.79, _jump(0.2))
+    tm = np.array(s.tau_max)
+    checked = 0
+    for k in range(60):
+        t = 4.79 + k * ref.h
+        q, qd = p.measure()
+        tau, info = c.step(t, q, qd)
+        A, B = c.model_matrices
+        K_lq, K_ml = c.gains
+        kk = ref.index(t)
+        x = np.concatenate([q - ref.q[kk], qd - ref.qd[kk]])
+        x_lq, x_ml = x.copy(), x.copy()
+        for j in range(s.horizon + 1):
+            tau_n = ref.tau[min(kk + j, len(ref.tau) - 1)]
+            pred = tau_n - (1 - info.alpha) * K_lq @ x_lq - info.alpha * K_ml @ x_ml
+            assert np.all(np.abs(pred) <= tm * (1 + 1e-12)), (k, j)
+            x_lq = (A - B @ K_lq) @ x_lq
+            x_ml = (A - B @ K_ml) @ x_ml
+        checked += info.alpha > 0
+        p.step(tau, ref.h)
+    assert checked > 5
+
+
+def _one_step(model, ref, sensitivity):
+    s = ControllerSettings(rho_sensitivity=sensitivity, rho_start=3.0)
+    c = Controller("riapc", model, ref, s)
+    k = ref.index(5.0)
+    rng = np.random.default_rng(3)
+    q = ref.q[k] + 0.01 * rng.normal(size=6)
+    qd = ref.qd[k] + 0.5 * rng.normal(size=6)  # ||z|| > epsilon: outside the boundary layer
+    tau, info = c.step(5.0, q, qd)
+    return c, s, q, qd, ref.q[k], ref.qd[k], tau, info
+
+
+def test_rho_gradient_matches_finite_difference(model, ref):
+    c, s, q, qd, qn, vn, tau, info = _one_step(model, ref, "discrete")
+    A, B = c.model_matrices
+    x_prev = np.concatenate([q - qn, qd - vn])
+    sens = c.state.dtau_drho_prev
+    qad, rad = np.array(s.adapt_state_weight), np.array(s.adapt_input_weight)
+    x_next_nom = np.concatenate([ref.q[ref.index(5.001)] - qn, ref.qd[ref.index(5.001)] - vn])
+
+    def J(rho):
+        tau_fb = info.tau_feedback + rho * sens
+        x_k = A @ x_prev + B @ tau_fb - x_next_nom + x_next_nom  # deviation model (7)
+        return robust.adaptation_cost(-x_k, tau_fb, qad, rad)
+
+    rho0 = info.rho
+    xi_k = -(A @ x_prev + B @ (info.tau_feedback + rho0 * sens))
+    grad = robust.rho_gradient(xi_k, c.state.dxi_drho_prev, info.tau_feedback + rho0 * sens, sens, qad, rad)
+    d = 1e-4
+    fd = (J(rho0 + d) - J(rho0 - d)) / (2 * d)
+    assert grad == pytest.approx(fd, rel=1e-7, abs=1e-12)
+
+
+def test_discrete_sensitivity_is_the_plants_one_step_sensitivity(model, ref):
+    """-B s predicts how the true (nonlinear) plant's next error moves with rho (to O(h^2))."""
+    c, s, q, qd, qn, vn, tau, info = _one_step(model, ref, "discrete")
+    sens = c.state.dtau_drho_prev
+    outs = []
+    for dr in (-1e-3, 1e-3):
+        p = pl.Plant(model, pl.PlantSettings(tau_max=np.full(6, 1e6)), q, qd)
+        p.step(tau + dr * sens, ref.h)
+        outs.append(-np.concatenate([p.state.q, p.state.v]))
+    fd = (outs[1] - outs[0]) / 2e-3
+    # Velocity rows: h M^-1 s to 1e-3 in norm (measured 1.2e-5: the state moves within the step).
+    # Position rows: Euler's B has zeros there; the true plant moves by h^2/2 M^-1 s, i.e. within
+    # h * max|fd| (the O(h^2) term Euler drops).
+    pred = c.state.dxi_drho_prev
+    assert np.linalg.norm(fd[6:] - pred[6:]) < 1e-3 * np.linalg.norm(fd[6:])
+    assert np.abs(fd[:6] - c.state.dxi_drho_prev[:6]).max() < ref.h * np.abs(fd).max()
+
+
+def test_per_second_reading_is_discrete_over_h(model, ref):
+    c1 = _one_step(model, ref, "discrete")[0]
+    c2 = _one_step(model, ref, "per_second")[0]
+    assert np.allclose(c2.state.dxi_drho_prev, c1.state.dxi_drho_prev / 0.001, rtol=1e-12)
+
+
+def test_state_round_trip_is_bit_exact(model, ref):
+    c = make_controller("riapc", model, ref)
+    p = _plant(model, ref, 4.7, _jump(0.15))
+    for k in range(150):
+        q, qd = p.measure()
+        tau, _ = c.step(4.7 + k * ref.h, q, qd)
+        p.step(tau, ref.h)
+    saved_c, saved_p = c.get_state(), p.get_state()
+
+    def run():
+        taus = []
+        for k in range(150, 300):
+            q, qd = p.measure()
+            tau, info = c.step(4.7 + k * ref.h, q, qd)
+            p.step(tau, ref.h)
+            taus.append(np.concatenate([tau, [info.rho, info.alpha]]))
+        return np.array(taus)
+
+    first = run()
+    c.set_state(saved_c)
+    p.set_state(saved_p)
+    second = run()
+    assert np.array_equal(first, second)
+
+
+def test_relinearize_every_and_zoh(model, ref):
+    base = simulate(make_controller("iapc", model, ref), _plant(model, ref, 4.7, _jump(0.1)), ref, 4.7, 5.2)
+    for settings in (ControllerSettings(relinearize_every=10), ControllerSettings(discretization="zoh")):
+        tr = simulate(make_controller("iapc", model, ref, settings), _plant(model, ref, 4.7, _jump(0.1)), ref, 4.7, 5.2)
+        diff = np.abs(tr.q - base.q).max()
+        assert 0 < diff < 1e-3  # a different, close answer
+
+
+def test_bad_inputs(model, ref):
+    c = make_controller("riapc", model, ref)
+    k = ref.index(1.0)
+    with pytest.raises(ControllerInputError, match="q"):
+        c.step(1.0, np.full(6, np.nan), ref.qd[k])
+    with pytest.raises(ControllerInputError, match="qd"):
+        c.step(1.0, ref.q[k], np.zeros(5))
+    with pytest.raises(SettingsError, match="controller"):
+        make_controller("pid", model, ref)
+    with pytest.raises(SettingsError, match="horizon"):
+        ControllerSettings(horizon=0)
+    with pytest.raises(SettingsError, match="tau_max"):
+        ControllerSettings(tau_max=(1.0, -1.0, 1, 1, 1, 1))
+    with pytest.raises(SettingsError, match="tau_max"):
+        make_controller("lq", robots.load("panda"), None)  # PUMA defaults on a 9-joint arm
+    # the controller is still usable
+    tau, info = c.step(1.0, ref.q[k], ref.qd[k])
+    assert np.all(np.isfinite(tau))
+
+
+def test_external_reference_matches_builtin(model, ref):
+    k = ref.index(3.0)
+    c1, c2 = make_controller("iapc", model, ref), make_controller("iapc", model, None)
+    q = ref.q[k] + 0.01
+    t1, _ = c1.step(3.0, q, ref.qd[k])
+    t2, _ = c2.step(3.0, q, ref.qd[k], ref=(ref.q[k], ref.qd[k], ref.qdd[k]))
+    # Only the look-ahead torques differ (external reference: tau_N(k) for every j).
+    assert np.allclose(t1, t2, atol=1e-6)
+
+
+def test_other_arm_runs(ref):
+    ur5 = robots.load("ur5")
+    n = ur5.nv
+    q0 = np.array([0.0, -1.2, 1.2, -1.5, -1.5, 0.0])
+    r = trajectory.Reference.from_joint_samples(ur5, 0.001, np.tile(q0, (200, 1)), np.zeros((200, n)), np.zeros((200, n)))
+    s = ControllerSettings.generic(n, tau_max=150.0)
+    c = make_controller("riapc", ur5, r, s)
+    tau, info = c.step(0.0, q0 + 0.01, np.zeros(n))
+    assert tau.shape == (n,) and np.all(np.isfinite(tau))
