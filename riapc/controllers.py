@@ -217,12 +217,16 @@ class Controller:
         self._Phi[:] = st.A - st.B @ st.K
 
     # ------------------------------------------------------------------ gains
-    def _update_model(self, q: np.ndarray, v: np.ndarray, tau_n: np.ndarray) -> bool:
+    def update_model(self, q: np.ndarray, v: np.ndarray, tau_n: np.ndarray) -> bool:
+        """Linearise at (q [rad], v [rad/s], tau_n [N m]) and update the gains (steps 3-5).
+
+        Returns True when the DAREs were solved exactly (first step, or the residual guard).
+        """
         st = self.state
         self._lin.discrete(q, v, tau_n, st.A, st.B)
         A = np.broadcast_to(st.A, (self._g,) + st.A.shape)
         B = np.broadcast_to(st.B, (self._g,) + st.B.shape)
-        exact = st.steps == 0
+        exact = st.exact_solves == 0  # no warm start yet
         if not exact:
             try:
                 P, K, res, st.doublings = riccati.newton_step(
@@ -302,7 +306,7 @@ class Controller:
 
         exact = False
         if st.steps % s.relinearize_every == 0:
-            exact = self._update_model(q, qd, tau_n)
+            exact = self.update_model(q, qd, tau_n)
         K = st.K
 
         # Predictions Phi^j x~ for both gains, j = 0..n_c.

@@ -1,0 +1,215 @@
+"""`riapc bench`: the per-step cost of every controller, a first-class product property.
+
+Method: one closed-loop run of RIAPC through a 0.2 rad position jump (joints 2 and 3, at 4.8 s)
+records the measured states; then every (controller, horizon) pair is stepped on *those same
+states*, all in one process and interleaved (step k of every controller before step k+1 of any),
+so that machine noise falls on all of them alike.  Each step is timed with ``perf_counter``; the
+gain error against ``scipy.linalg.solve_discrete_are`` is evaluated on a subsample of steps,
+outside the timed region.  Speed goals live here, never in timed tests.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import scipy.linalg
+
+from . import plant as pl
+from . import robots, trajectory
+from .controllers import make_controller
+from .settings import ControllerSettings
+from .simulate import simulate
+
+__all__ = ["run_bench", "write_bench", "format_bench", "HORIZONS", "CONTROLLER_NAMES"]
+
+HORIZONS = (5, 10, 20, 50, 200)
+CONTROLLER_NAMES = ("lq", "lq_robust", "iapc", "riapc", "qp_mpc")
+
+
+def _machine() -> dict[str, Any]:
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+    }
+
+
+def _record_states(t0: float, t1: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    model = robots.puma560()
+    ref = trajectory.default_reference()
+    k = ref.index(t0)
+    jump = pl.Disturbance(4.8, "position_jump", np.array([0, 0.2, 0.2, 0, 0, 0.0]))
+    p = pl.Plant(model, pl.PlantSettings(tau_max=robots.PUMA560_TAU_MAX, disturbances=(jump,)), ref.q[k], ref.qd[k])
+    p.t = t0
+    tr = simulate(make_controller("riapc", model, ref), p, ref, t0, t1)
+    return tr.t, tr.q, tr.qd
+
+
+def _gain_error(ctrl: Any, settings: ControllerSettings) -> float:
+    A, B = ctrl.model_matrices
+    V, W = np.diag(settings.state_weight), np.diag(settings.input_weight)
+    K_lq, K_ml = ctrl.gains
+    worst = 0.0
+    pairs = [(V, W, K_lq)]
+    if K_ml is not None:
+        pairs.append((settings.ml_state_factor * V, settings.ml_input_factor * W, K_ml))
+    for Q, R, K in pairs:
+        P = scipy.linalg.solve_discrete_are(A, B, Q, R)
+        K_ref = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+        worst = max(worst, float(np.linalg.norm(K - K_ref) / np.linalg.norm(K_ref)))
+    return worst
+
+
+def run_bench(
+    quick: bool = False,
+    horizons: tuple[int, ...] = HORIZONS,
+    controllers: tuple[str, ...] = CONTROLLER_NAMES,
+    progress: Callable[[str], None] | None = None,
+    cosim: bool = True,
+) -> dict[str, Any]:
+    """Measure the per-step cost; returns the ``bench.json`` document.
+
+    Parameters
+    ----------
+    quick : bool
+        300 steps (4.75-5.05 s) instead of 1500 (4.7-6.2 s); cosim rows over 2 s instead of 20 s.
+    horizons : tuple of int
+        Control horizons n_c to measure.
+    controllers : tuple of str
+        Names for :func:`riapc.controllers.make_controller`.
+    progress : callable, optional
+        Called with a short status line.
+    cosim : bool
+        Add the "cosim" rows (wall seconds per simulated second, library and FMU).
+    """
+    say = progress or (lambda s: None)
+    t0, t1 = (4.75, 5.05) if quick else (4.7, 6.2)
+    say(f"recording the closed-loop states {t0}-{t1} s")
+    ts, qs, qds = _record_states(t0, t1)
+    model = robots.puma560()
+    ref = trajectory.default_reference()
+    steps = len(ts)
+    # qp_mpc at long horizons costs 0.1-1 s a step: cap its steps so the benchmark stays bounded.
+    qp_cap = {5: steps, 10: steps, 20: steps, 50: min(steps, 100), 200: min(steps, 10)}
+    configs = []
+    for nc in horizons:
+        settings = ControllerSettings(horizon=nc)
+        for name in controllers:
+            cap = qp_cap.get(nc, 10) if name == "qp_mpc" else steps
+            configs.append({"name": name, "horizon": nc, "settings": settings,
+                            "ctrl": make_controller(name, model, ref, settings), "times": [], "gain_err": 0.0,
+                            "steps": cap})
+    check_every = max(1, steps // 30)
+    say(f"stepping {len(configs)} configurations x {steps} steps, interleaved")
+    for k in range(steps):
+        for c in configs:
+            if k >= c["steps"]:
+                continue
+            ctrl = c["ctrl"]
+            tic = time.perf_counter()
+            ctrl.step(ts[k], qs[k], qds[k])
+            c["times"].append(time.perf_counter() - tic)
+            if k % check_every == 0 or k == 1:
+                c["gain_err"] = max(c["gain_err"], _gain_error(ctrl, c["settings"]))
+        if k % 100 == 0:
+            say(f"  step {k}/{steps}")
+    results = []
+    for c in configs:
+        us = np.asarray(c["times"][1:]) * 1e6  # step 0 solves the DAREs exactly (start-up)
+        results.append({
+            "controller": c["name"], "horizon": c["horizon"], "steps": int(us.size),
+            "median_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99)), "max_us": float(us.max()),
+            "first_step_us": float(c["times"][0] * 1e6), "gain_rel_err_max": c["gain_err"],
+        })
+    doc: dict[str, Any] = {"sample_time_s": 0.001, "machine": _machine(), "quick": quick,
+                           "states": {"t_start_s": t0, "t_stop_s": t1, "steps": steps,
+                                      "disturbance": "position_jump 0.2 rad on joints 2, 3 at 4.8 s"},
+                           "results": results}
+    doc["goals"] = _goals(results)
+    if cosim:
+        try:
+            from . import cosim as cosim_mod  # fmpy lives there only
+
+            say("co-simulation overhead (library vs FMUs)")
+            doc["cosim"] = cosim_mod.overhead_benchmark(seconds=2.0 if quick else 20.0)
+        except (ImportError, AttributeError) as exc:
+            doc["cosim"] = {"skipped": f"{type(exc).__name__}: {exc}"}
+    return doc
+
+
+def _goals(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """The issue's speed goals, evaluated on this run."""
+    by = {(r["controller"], r["horizon"]): r for r in results}
+    out: dict[str, Any] = {}
+    r = by.get(("riapc", 10))
+    if r:
+        out["riapc_n10_median_fraction_of_period"] = r["median_us"] / 1000.0
+        out["riapc_n10_p99_fraction_of_period"] = r["p99_us"] / 1000.0
+        out["riapc_n10_median_ok(<=0.25)"] = r["median_us"] <= 250.0
+        out["riapc_n10_p99_ok(<=0.60)"] = r["p99_us"] <= 600.0
+        q = by.get(("qp_mpc", 10))
+        if q:
+            out["qp_mpc_over_riapc_n10"] = q["median_us"] / r["median_us"]
+            out["riapc_5x_cheaper_than_qp_ok"] = q["median_us"] >= 5 * r["median_us"]
+    rs = sorted((h, v["median_us"]) for (name, h), v in by.items() if name == "riapc")
+    if len(rs) >= 2:
+        (h0, c0), (h1, c1) = rs[0], rs[-1]
+        out["riapc_cost_growth_vs_linear"] = (c1 / c0) / (h1 / h0) if h1 > h0 else None
+        out["riapc_growth_at_most_linear_ok"] = (c1 / c0) <= (h1 / h0)
+    return out
+
+
+def write_bench(doc: dict[str, Any], out_dir: Path) -> tuple[Path, Path]:
+    """Write ``bench.json`` (atomically) and ``bench.png`` (cost against horizon)."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "bench.json"
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(doc, indent=2))
+    os.replace(tmp, path)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    names = sorted({r["controller"] for r in doc["results"]}, key=CONTROLLER_NAMES.index)
+    for name in names:
+        rows = sorted((r for r in doc["results"] if r["controller"] == name), key=lambda r: r["horizon"])
+        h = [r["horizon"] for r in rows]
+        ax.plot(h, [r["median_us"] for r in rows], "o-", label=f"{name} median")
+        ax.plot(h, [r["p99_us"] for r in rows], ":", color=ax.lines[-1].get_color(), alpha=0.7)
+    ax.axhline(1000.0, color="k", lw=0.8, ls="--", label="1 ms period")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("control horizon n_c [samples]")
+    ax.set_ylabel("cost per step [us] (solid median, dotted p99)")
+    ax.set_title("per-step controller cost (riapc bench)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    png = out_dir / "bench.png"
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    return path, png
+
+
+def format_bench(doc: dict[str, Any]) -> str:
+    """A terminal table of the results."""
+    lines = [f"{'controller':<10} {'n_c':>4} {'steps':>6} {'median us':>10} {'p99 us':>9} {'max us':>9} {'gain err':>9}"]
+    for r in doc["results"]:
+        lines.append(f"{r['controller']:<10} {r['horizon']:>4} {r['steps']:>6} {r['median_us']:>10.1f} "
+                     f"{r['p99_us']:>9.1f} {r['max_us']:>9.1f} {r['gain_rel_err_max']:>9.1e}")
+    for k, v in doc.get("goals", {}).items():
+        lines.append(f"  {k}: {v}")
+    if "cosim" in doc:
+        lines.append(f"  cosim: {doc['cosim']}")
+    return "\n".join(lines)

@@ -1,0 +1,161 @@
+"""The ``riapc`` command: robots, reference, build, run, bench, verify, sweep.
+
+Every subcommand turns a user error (bad scenario, unknown name, impossible setting) into one line
+on stderr and exit status 2; nothing here prints a traceback for a ``ValueError``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Sequence
+
+__all__ = ["main"]
+
+
+def _progress_printer(quiet: bool):
+    if quiet:
+        return None
+    return lambda line: print(line, file=sys.stderr, flush=True)
+
+
+def _cmd_robots(args: argparse.Namespace) -> int:
+    from . import robots
+
+    for name in robots.available():
+        model = robots.load(name)
+        print(f"{name:<10} {model.nv} joints  ({model.name})")
+    print("...or any URDF file: riapc.robots.load('path/to/arm.urdf')")
+    return 0
+
+
+def _cmd_reference(args: argparse.Namespace) -> int:
+    from . import robots, trajectory
+
+    model = robots.puma560()
+    ref = trajectory.default_reference()
+    print(trajectory.summary(ref, model, robots.PUMA560_TAU_MAX))
+    if args.plot:
+        from . import plots
+
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        path = plots.plot_reference(ref, model, out / "reference.png")
+        print(f"wrote {path}")
+    return 0
+
+
+def _cmd_build(args: argparse.Namespace) -> int:
+    from . import fmubuild
+
+    return fmubuild.main(["--dist", args.out] if args.out else [])
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from . import bench
+
+    horizons = tuple(args.horizon) if args.horizon else ((5, 10, 20) if args.quick else bench.HORIZONS)
+    doc = bench.run_bench(quick=args.quick, horizons=horizons, progress=_progress_printer(args.quiet),
+                          cosim=not args.no_cosim)
+    json_path, png = bench.write_bench(doc, Path(args.out))
+    print(bench.format_bench(doc))
+    print(f"wrote {json_path} and {png}")
+    return 0
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from . import runner
+
+    return runner.main(args)
+
+
+def _cmd_verify(args: argparse.Namespace) -> int:
+    from . import scenario as scen
+    from . import verify
+
+    sc = scen.load(args.scenario)
+    result = verify.verify(sc.controller_model, sc.reference, sc.controller_settings,
+                           plant_model=sc.plant_model, stride=args.stride)
+    verify.write(result, Path(args.out))
+    print(verify.format_table(result))
+    print(f"wrote {Path(args.out) / 'verify.json'}")
+    return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from . import sweep
+
+    return sweep.main(args)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="riapc", description="IAPC/RIAPC controllers for constrained manipulators, as FMUs.")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("robots", help="list the available arms")
+    s.set_defaults(func=_cmd_robots)
+
+    s = sub.add_parser("reference", help="summarise (and plot) the built-in pick-and-place reference")
+    s.add_argument("--plot", action="store_true", help="write reference.png")
+    s.add_argument("--out", default="results", help="output folder (default ./results)")
+    s.set_defaults(func=_cmd_reference)
+
+    s = sub.add_parser("build", help="build dist/RIAPCController.fmu, dist/PUMA560Plant.fmu, dist/closed_loop.ssp")
+    s.add_argument("--out", default=None, help="output folder (default ./dist)")
+    s.set_defaults(func=_cmd_build)
+
+    s = sub.add_parser("run", help="the paper's section 6 through the FMUs (results into ./results)")
+    s.add_argument("scenario", nargs="*", help="scenario names (scenarios/*.toml) or TOML paths; default: nominal uncertain")
+    s.add_argument("--controller", action="append", help="controller name (repeatable); default lq_robust iapc riapc")
+    s.add_argument("--out", default="results", help="output folder (default ./results)")
+    s.add_argument("--engine", choices=("fmu", "library"), default="fmu", help="through the FMUs (default) or the library")
+    s.add_argument("--t-start", type=float, default=None, help="start of the span [s] (default: the scenario's)")
+    s.add_argument("--t-stop", type=float, default=None, help="end of the span [s] (default: the scenario's)")
+    s.add_argument("--quiet", action="store_true", help="no progress bars")
+    s.set_defaults(func=_cmd_run)
+
+    s = sub.add_parser("bench", help="per-step cost of every controller (bench.json, bench.png)")
+    s.add_argument("--quick", action="store_true", help="fewer steps and horizons 5, 10, 20")
+    s.add_argument("--horizon", type=int, action="append", help="horizon to measure (repeatable)")
+    s.add_argument("--no-cosim", action="store_true", help="skip the co-simulation overhead rows")
+    s.add_argument("--out", default="results", help="output folder (default ./results)")
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=_cmd_bench)
+
+    s = sub.add_parser("verify", help="python-control verification of gains and linearised stability")
+    s.add_argument("scenario", nargs="?", default="uncertain", help="scenario name or TOML path (default uncertain)")
+    s.add_argument("--stride", type=int, default=100, help="check every this many samples (default 100 = 0.1 s)")
+    s.add_argument("--out", default="results", help="output folder (default ./results)")
+    s.set_defaults(func=_cmd_verify)
+
+    s = sub.add_parser("sweep", help="Monte Carlo robustness campaign on Dask")
+    s.add_argument("file", help="sweep TOML file")
+    s.add_argument("--workers", type=int, default=2)
+    s.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
+    s.add_argument("--engine", choices=("library", "fmu"), default="library")
+    s.add_argument("--out", default="results/sweep")
+    s.set_defaults(func=_cmd_sweep)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``riapc`` console script."""
+    args = _parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ModuleNotFoundError as exc:
+        if exc.name and exc.name.startswith("riapc."):
+            print(f"riapc {args.command}: not available in this version ({exc.name} is missing)", file=sys.stderr)
+            return 2
+        raise
+    except (ValueError, TypeError, FileNotFoundError) as exc:
+        print(f"riapc {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"riapc {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
