@@ -40,6 +40,7 @@ __all__ = [
     "build_ssp",
     "complete_model_description",
     "fmu_src_dir",
+    "SSP_NS",
     "main",
 ]
 
@@ -316,19 +317,122 @@ def build(script: Path, out_dir: Path, extra_files: Iterable[Path] = ()) -> Path
     return fmu
 
 
-def build_ssp(plant_fmu: Path, controller_fmu: Path, out: Path) -> Path:
-    """Package the closed loop as an SSP (not implemented yet: hook for the cosim engineer).
+#: SSP 1.0 namespaces.
+SSP_NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+}
+#: Closed-loop wiring of :func:`build_ssp`: (from element, base name) -> (to element, base name), 6 joints each.
+SSP_CONNECTIONS = (("plant", "q", "controller", "q"), ("plant", "qd", "controller", "qd"), ("controller", "tau", "plant", "tau"))
+
+
+def _fmu_variables(fmu: Path) -> list[tuple[str, str, str]]:
+    """``(name, causality, type)`` of every variable of ``fmu`` (in model-description order)."""
+    try:
+        with zipfile.ZipFile(fmu) as z:
+            root = ET.fromstring(z.read("modelDescription.xml"))
+    except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError) as exc:
+        raise FmuBuildError(f"fmu: {fmu} is not a readable FMU ({exc})") from exc
+    out = []
+    for sv in root.iter("ScalarVariable"):
+        typed = next(iter(sv), None)
+        out.append((sv.get("name", ""), sv.get("causality", "local"), typed.tag if typed is not None else "Real"))
+    return out
+
+
+def build_ssp(plant_fmu: Path, controller_fmu: Path, out: Path, stop_time: float = 23.5) -> Path:
+    """Package the closed loop (controller + plant) as an SSP 1.0 archive.
+
+    The archive holds ``SystemStructure.ssd`` and both FMUs under ``resources/``.  System
+    ``closed_loop`` has two components, ``controller`` and ``plant``, wired
+    ``plant.q[i] -> controller.q[i]``, ``plant.qd[i] -> controller.qd[i]`` and
+    ``controller.tau[i] -> plant.tau[i]`` (i = 1..6); every other output (alpha, rho, feasible,
+    tau_applied, saturated, ee_pos) is a connector too, so SSP runners record it.  No parameter
+    bindings: the FMUs' defaults apply (pass parameters to the runner, e.g. ``parameter_set`` of
+    ``fmpy.ssp.simulate_ssp``, which ignores bindings anyway).
+
+    Parameters
+    ----------
+    plant_fmu, controller_fmu : Path
+        PUMA560Plant.fmu and RIAPCController.fmu.
+    out : Path
+        The ``.ssp`` file to write (its folder is created); written atomically.
+    stop_time : float
+        ``DefaultExperiment/@stopTime`` of the SSD [s] (> 0; the start is 0).
+
+    Returns
+    -------
+    Path
+        ``out``.
 
     Raises
     ------
-    NotImplementedError
-        Always, for now; :func:`main` skips the SSP while it does.
+    FmuBuildError
+        A missing/unreadable FMU, or one lacking a connected variable.
     """
-    raise NotImplementedError("build_ssp: the closed-loop SSP is not implemented yet")
+    plant_fmu, controller_fmu, out = Path(plant_fmu), Path(controller_fmu), Path(out)
+    if not stop_time > 0:
+        raise FmuBuildError(f"stop_time: must be > 0 s, got {stop_time!r}")
+    fmus = {"controller": controller_fmu, "plant": plant_fmu}
+    variables = {name: _fmu_variables(path) for name, path in fmus.items()}
+    ssd_ns, ssc_ns = SSP_NS["ssd"], SSP_NS["ssc"]
+    ET.register_namespace("ssd", ssd_ns)
+    ET.register_namespace("ssc", ssc_ns)
+    root = ET.Element(f"{{{ssd_ns}}}SystemStructureDescription", version="1.0", name="closed_loop")
+    system = ET.SubElement(root, f"{{{ssd_ns}}}System", name="closed_loop", description="RIAPC controller + PUMA-560 plant")
+    elements = ET.SubElement(system, f"{{{ssd_ns}}}Elements")
+    connected_inputs = {(to_el, f"{to}[{i}]") for _, _, to_el, to in SSP_CONNECTIONS for i in range(1, 7)}
+    for el, path in fmus.items():
+        comp = ET.SubElement(
+            elements, f"{{{ssd_ns}}}Component", name=el, type="application/x-fmu-sharedlibrary", source=f"resources/{path.name}"
+        )
+        conns = ET.SubElement(comp, f"{{{ssd_ns}}}Connectors")
+        names = {v[0] for v in variables[el]}
+        for name, causality, typ in variables[el]:
+            if causality == "output" or (causality == "input" and (el, name) in connected_inputs):
+                c = ET.SubElement(conns, f"{{{ssd_ns}}}Connector", name=name, kind=causality)
+                ET.SubElement(c, f"{{{ssc_ns}}}{typ}")
+        for fr_el, fr, to_el, to in SSP_CONNECTIONS:
+            for el2, base in ((fr_el, fr), (to_el, to)):
+                if el2 == el and f"{base}[1]" not in names:
+                    raise FmuBuildError(f"{'plant_fmu' if el == 'plant' else 'controller_fmu'}: {path} has no variable {base}[1]")
+    connections = ET.SubElement(system, f"{{{ssd_ns}}}Connections")
+    for fr_el, fr, to_el, to in SSP_CONNECTIONS:
+        for i in range(1, 7):
+            ET.SubElement(
+                connections, f"{{{ssd_ns}}}Connection",
+                startElement=fr_el, startConnector=f"{fr}[{i}]", endElement=to_el, endConnector=f"{to}[{i}]",
+            )  # fmt: skip
+    ET.SubElement(root, f"{{{ssd_ns}}}DefaultExperiment", startTime="0.0", stopTime=repr(float(stop_time)))
+    xml = minidom.parseString(ET.tostring(root, encoding="unicode")).toprettyxml(indent="  ", encoding="UTF-8")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".ssp.tmp", dir=str(out.parent))
+    os.close(fd)
+    try:
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as z:
+            z.writestr("SystemStructure.ssd", xml)
+            for path in fmus.values():
+                z.write(path, f"resources/{path.name}")
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, out)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return out
+
+
+def _default_stop_time() -> float:
+    try:
+        from riapc import trajectory
+
+        return float(trajectory.default_reference("puma560").duration)
+    except (ImportError, AttributeError, ValueError, RuntimeError):
+        return 20.0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``build_fmu.py [-d DIST]``: build PUMA560Plant.fmu (and RIAPCController.fmu if its script exists).
+    """``build_fmu.py [-d DIST]``: build PUMA560Plant.fmu, and RIAPCController.fmu + closed_loop.ssp if its script exists.
 
     Returns
     -------
@@ -345,11 +449,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if controller_script.is_file():
         controller = build(controller_script, args.dist)
         print(f"built {controller}")
-        try:
-            ssp = build_ssp(plant, controller, args.dist / "closed_loop.ssp")
-            print(f"built {ssp}")
-        except NotImplementedError:
-            pass
+        ssp = build_ssp(plant, controller, args.dist / "closed_loop.ssp", stop_time=_default_stop_time())
+        print(f"built {ssp}")
     return 0
 
 
