@@ -22,3 +22,31 @@ def plant_fmu_dir(plant_fmu: Path, tmp_path_factory: pytest.TempPathFactory) -> 
     from fmpy import extract
 
     return Path(extract(str(plant_fmu), unzipdir=str(tmp_path_factory.mktemp("fmu_x"))))
+
+
+@pytest.fixture(scope="session")
+def controller_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """RIAPCController.fmu built by riapc.fmubuild into a session temp folder."""
+    from riapc import fmubuild
+
+    out = tmp_path_factory.mktemp("fmu_ctrl")
+    return fmubuild.build(fmubuild.fmu_src_dir() / "riapc_controller.py", out)
+
+
+@pytest.fixture(scope="session")
+def closed_loop_ssp(plant_fmu: Path, controller_fmu: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """closed_loop.ssp (controller + plant) built by riapc.fmubuild.build_ssp."""
+    from riapc import fmubuild
+
+    return fmubuild.build_ssp(plant_fmu, controller_fmu, tmp_path_factory.mktemp("ssp") / "closed_loop.ssp")
+
+
+@pytest.fixture(scope="session")
+def reference_start():
+    """``(t, plant_params)``: start at 4.5 s with the plant at the built-in reference's state there."""
+    from riapc import trajectory
+
+    ref = trajectory.default_reference()
+    t = 4.5
+    k = ref.index(t)
+    return t, {"q_start": ref.q[k].copy(), "qd_start": ref.qd[k].copy()}
