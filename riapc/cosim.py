@@ -105,6 +105,40 @@ class CosimParameterError(ValueError):
 
 
 # ====================================================================================== call layer
+#: instance name (bytes) -> message lists of the live FmuInstances of that name.
+_LOG_SINKS: dict[bytes, list[list[tuple[int, str]]]] = {}
+_CALLBACKS: Any = None
+
+
+def _log_dispatch(_env: Any, instance: bytes | None, status: int, _category: Any, message: bytes | None) -> None:
+    """The one fmi2 logger of this module: routes each message to the instances of that name."""
+    text = message.decode("utf-8", "replace") if message else ""
+    for sink in _LOG_SINKS.get(instance or b"", []):
+        sink.append((int(status), text))
+        if len(sink) > 2000:
+            del sink[:1000]
+
+
+def _callbacks() -> Any:
+    """Process-wide fmi2CallbackFunctions: fmpy's native logger proxy (it formats the variadic
+    message) keeps a single Python logger per process, so every instance shares one that dispatches
+    by instance name."""
+    global _CALLBACKS
+    if _CALLBACKS is None:
+        libc = ctypes.CDLL(None)
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(_log_dispatch)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(libc.calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(libc.free)
+        try:
+            from fmpy.logging import addLoggerProxy
+
+            addLoggerProxy(ctypes.byref(cb))
+        except ImportError:  # pragma: no cover
+            pass
+        _CALLBACKS = cb
+    return _CALLBACKS
+
 class FmuInstance:
     """One FMI 2.0 co-simulation instance of an FMU (call layer + Pythonic layer).
 
@@ -142,30 +176,14 @@ class FmuInstance:
             self.unzip_dir = Path(extract(str(fmu), unzipdir=None if unzip_dir is None else str(unzip_dir)))
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.messages: list[tuple[int, str]] = []
-
-        def logger(_env: Any, _inst: Any, status: int, _category: Any, message: bytes) -> None:
-            self.messages.append((int(status), message.decode("utf-8", "replace") if message else ""))
-            if len(self.messages) > 2000:
-                del self.messages[:1000]
-
-        libc = ctypes.CDLL(None)
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(libc.calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(libc.free)
-        try:
-            from fmpy.logging import addLoggerProxy
-
-            addLoggerProxy(ctypes.byref(cb))  # formats the variadic message
-        except ImportError:  # pragma: no cover
-            pass
-        self._cb, self._logger = cb, logger
+        self._cb = _callbacks()
+        _LOG_SINKS.setdefault(self.name.encode("utf-8"), []).append(self.messages)
         self.fmu = FMU2Slave(
             guid=self.md.guid, unzipDirectory=str(self.unzip_dir), modelIdentifier=self.md.coSimulation.modelIdentifier,
             instanceName=self.name,
         )  # fmt: skip
         try:
-            self.fmu.instantiate(callbacks=cb, loggingOn=logging_on)
+            self.fmu.instantiate(callbacks=self._cb, loggingOn=logging_on)
         except Exception as exc:  # noqa: BLE001 - fmpy raises a bare Exception here
             raise FmiCallError("fmi2Instantiate", self.name, 3, [str(exc)] + self.recent()) from exc
         self._raw = getattr(self.fmu, "_functions", {})
@@ -364,6 +382,9 @@ class FmuInstance:
         if self._closed:
             return
         self._closed = True
+        sinks = _LOG_SINKS.get(self.name.encode("utf-8"), [])
+        if any(x is self.messages for x in sinks):
+            sinks[:] = [x for x in sinks if x is not self.messages]
         try:
             self.fmu.terminate()
         except FMICallException:

@@ -1,0 +1,229 @@
+"""The RIAPCController FMU: build + validation, the slave class directly, errors, instances, reset (via riapc.cosim)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import numpy as np
+import pytest
+from fmpy.validation import validate_fmu
+
+from riapc import trajectory
+from riapc.cosim import CosimParameterError, FmuInstance, StepDiscarded
+
+H = 1e-3
+N = 6
+
+
+def _names(base: str) -> list[str]:
+    return [f"{base}[{i}]" for i in range(1, N + 1)]
+
+
+# ------------------------------------------------------------------------------------- build checks
+def test_fmpy_validate(controller_fmu):
+    assert validate_fmu(str(controller_fmu)) == []
+
+
+def test_fmutool_check(controller_fmu):
+    exe = Path(sys.executable).with_name("fmutool")
+    proc = subprocess.run([str(exe), "-input", str(controller_fmu), "-check"], capture_output=True, text=True, timeout=60)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out
+    assert "No semantic error" in out and "compliant with FMI-2.0" in out, out
+
+
+def test_model_description_contents(controller_fmu):
+    with zipfile.ZipFile(controller_fmu) as z:
+        names = z.namelist()
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    assert "resources/riapc/controllers.py" in names and "resources/requirements.txt" in names
+    cs = root.find("CoSimulation")
+    assert cs.get("canGetAndSetFMUstate") == "true" and cs.get("canSerializeFMUstate") == "true"
+    svs = {sv.get("name"): sv for sv in root.find("ModelVariables").findall("ScalarVariable")}
+    for base, causality, unit in (("q", "input", "rad"), ("qd", "input", "rad/s"), ("qdd_ref", "input", "rad/s2"),
+                                  ("tau", "output", "N.m"), ("tau_max", "parameter", "N.m")):
+        for n in _names(base):
+            assert svs[n].get("causality") == causality and svs[n].find("Real").get("unit") == unit, n
+    assert svs["rho"].find("Real").get("unit") == "N.m" and svs["alpha"].get("causality") == "output"
+    assert svs["feasible"].find("Boolean") is not None and svs["feasible"].get("causality") == "output"
+    assert svs["controller"].find("String").get("start") == "riapc" and svs["controller"].get("variability") == "fixed"
+    assert svs["horizon"].find("Integer") is not None and svs["reference_source"].find("Integer").get("start") == "0"
+    outputs = root.find("ModelStructure/Outputs")
+    assert len(outputs) == N + 3 and all(u.get("dependencies") == "" for u in outputs)  # computed in doStep
+    de = root.find("DefaultExperiment")
+    assert float(de.get("startTime")) == 0.0 and float(de.get("stepSize")) == 0.001
+    assert float(de.get("stopTime")) == pytest.approx(trajectory.default_reference().duration)
+
+
+# ------------------------------------------------------------------------------ the class directly
+def _slave(name: str, **ints):
+    from fmu_src.riapc_controller import RIAPCController
+
+    s = RIAPCController(instance_name=name, resources=".")
+    vr = {v.name: v.value_reference for v in s.vars.values()}
+    return s, vr
+
+
+def test_slave_class_directly_and_state_round_trip():
+    ref = trajectory.default_reference()
+    s, vr = _slave("direct")
+    s.setup_experiment(4.5, None, None)
+    s.set_real([vr["rho_start"]], [5.0])
+    s.enter_initialization_mode()
+    s.exit_initialization_mode()
+    assert not s.log_queue
+    k0 = ref.index(4.5)
+    # before the first step tau is the nominal torque at the start time
+    np.testing.assert_array_equal(s.get_real([vr[n] for n in _names("tau")]), ref.tau[k0])
+    qv, qdv, tv = ([vr[n] for n in _names(b)] for b in ("q", "qd", "tau"))
+    out_vr = tv + [vr["alpha"], vr["rho"]]
+
+    def run(slave, k_from, k_to):
+        rows = []
+        for k in range(k_from, k_to):
+            slave.set_real(qv, list(ref.q[k] + 0.02))
+            slave.set_real(qdv, list(ref.qd[k] + 0.05 * np.sin(k)))
+            assert slave.do_step(k * H, H), [m.msg for m in slave.log_queue]
+            rows.append(slave.get_real(out_vr) + slave.get_boolean([vr["feasible"]]))
+        return rows
+
+    run(s, k0, k0 + 30)
+    blob = s._fmu_state_to_bytes(s._get_fmu_state())
+    first = run(s, k0 + 30, k0 + 60)
+    assert len({r[N + 1] for r in first}) > 1  # rho adapts
+    s._set_fmu_state(s._fmu_state_from_bytes(blob))
+    assert run(s, k0 + 30, k0 + 60) == first
+    fresh, _ = _slave("fresh")
+    fresh._set_fmu_state(fresh._fmu_state_from_bytes(blob))
+    assert run(fresh, k0 + 30, k0 + 60) == first
+
+
+@pytest.mark.parametrize(
+    "setter, vr_name, value, needle",
+    [
+        ("set_string", "controller", "pid", "controller"),
+        ("set_integer", "horizon", 0, "horizon"),
+        ("set_real", "tau_max[3]", 0.0, "tau_max[3]"),
+        ("set_real", "epsilon", -1.0, "epsilon"),
+        ("set_string", "rho_sensitivity", "hourly", "rho_sensitivity"),
+        ("set_integer", "reference_source", 7, "reference_source"),
+    ],
+)
+def test_invalid_parameter_named_at_initialisation(setter, vr_name, value, needle):
+    s, vr = _slave("bad")
+    getattr(s, setter)([vr[vr_name]], [value])
+    s.exit_initialization_mode()  # must not raise
+    assert any(needle in m.msg and m.status == 3 for m in s.log_queue), [m.msg for m in s.log_queue]
+    assert s.do_step(0.0, H) is False
+    assert "not initialised" in s.log_queue[-1].msg
+
+
+# ------------------------------------------------------------------------------- through fmpy/C API
+@pytest.fixture()
+def ctrl(controller_fmu, tmp_path):
+    inst = FmuInstance(controller_fmu, "ctrl", tmp_path / "x")
+    yield inst
+    inst.close()
+
+
+def _measure(t: float) -> tuple[np.ndarray, np.ndarray]:
+    ref = trajectory.default_reference()
+    k = ref.index(t)
+    return ref.q[k].copy(), ref.qd[k].copy()
+
+
+def test_bad_input_discards_names_variable_and_stays_usable(ctrl):
+    ctrl.initialize(0.0)
+    q, qd = _measure(0.0)
+    ctrl.set("q", q)
+    ctrl.set("qd", qd)
+    ctrl.do_step(0.0, H)
+    good = ctrl.get("tau")
+    for name, index, value, text in (("qd", 2, np.nan, "nan"), ("q", 5, np.inf, "inf"), ("q", 1, 150.0, "150.0")):
+        ctrl.set(f"{name}[{index}]", value)
+        with pytest.raises(StepDiscarded) as err:
+            ctrl.do_step(H, H)
+        msg = str(err.value)
+        assert err.value.status == 2 and "fmi2DoStep" in msg and "ctrl" in msg
+        assert f"{name}[{index}]" in msg and text in msg, msg
+        ctrl.set("q", q)
+        ctrl.set("qd", qd)
+    np.testing.assert_array_equal(ctrl.get("tau"), good)  # outputs untouched by the discarded steps
+    ctrl.do_step(H, H)
+    assert np.all(np.isfinite(ctrl.get("tau")))
+    # a communication step that is not the control period is refused by name
+    with pytest.raises(StepDiscarded, match="sample_time"):
+        ctrl.do_step(2 * H, 2 * H)
+
+
+def test_invalid_parameter_through_fmi(ctrl):
+    with pytest.raises(CosimParameterError, match="horizon"):
+        ctrl.initialize(0.0, {"horizon": 0})
+    with pytest.raises(StepDiscarded, match="not initialised"):
+        ctrl.do_step(0.0, H)
+    ctrl.reset()
+    with pytest.raises(CosimParameterError, match=r"unknown parameter\(s\) \['horizn'\]"):
+        ctrl.initialize(0.0, {"horizn": 3})
+    with pytest.raises(CosimParameterError, match="not parameters"):
+        ctrl.initialize(0.0, {"q": np.zeros(N)})
+    with pytest.raises(CosimParameterError, match="lookahead"):
+        ctrl.initialize(0.0, {"lookahead": "yes"})
+    ctrl.reset()
+    ctrl.initialize(0.0, {"controller": "iapc", "tau_max": [70, 30, 10, 7, 7, 7], "lookahead": False})
+    np.testing.assert_array_equal(ctrl.get("tau_max"), [70, 30, 10, 7, 7, 7])
+    assert ctrl.get("controller") == "iapc" and ctrl.get("lookahead") is False
+
+
+def test_external_reference_input(ctrl, controller_fmu, tmp_path):
+    """reference_source = 1 with the built-in samples fed as inputs: close to the built-in reference
+    (lookahead off; tau_N from RNEA instead of the stored one, equal up to round-off)."""
+    ref = trajectory.default_reference()
+    ctrl.initialize(1.0, {"reference_source": 1, "lookahead": False})
+    builtin = FmuInstance(controller_fmu, "builtin", tmp_path / "y")
+    try:
+        builtin.initialize(1.0, {"lookahead": False})
+        for k in range(ref.index(1.0), ref.index(1.0) + 20):
+            for inst in (ctrl, builtin):
+                inst.set("q", ref.q[k] + 0.01)
+                inst.set("qd", ref.qd[k])
+            ctrl.set("q_ref", ref.q[k])
+            ctrl.set("qd_ref", ref.qd[k])
+            ctrl.set("qdd_ref", ref.qdd[k])
+            ctrl.do_step(k * H, H)
+            builtin.do_step(k * H, H)
+            np.testing.assert_allclose(ctrl.get("tau"), builtin.get("tau"), rtol=1e-9, atol=1e-9)
+        ctrl.set("qdd_ref[4]", np.nan)
+        with pytest.raises(StepDiscarded, match=r"qdd_ref\[4\]"):
+            ctrl.do_step(2.0, H)
+    finally:
+        builtin.close()
+
+
+def test_several_instances_and_reset(controller_fmu, tmp_path):
+    a = FmuInstance(controller_fmu, "a", tmp_path / "a")
+    b = FmuInstance(controller_fmu, "b", tmp_path / "b")
+    try:
+        a.initialize(0.0, {"controller": "lq"})
+        b.initialize(0.0, {"controller": "riapc", "rho_start": 2.0})
+        q, qd = _measure(0.0)
+        outs = {}
+        for inst in (a, b):
+            inst.set("q", q + 0.05)
+            inst.set("qd", qd + 0.1)
+            inst.do_step(0.0, H)
+            outs[inst.name] = (inst.get("tau"), inst.get("rho"))
+        assert outs["a"][1] == 0.0 and outs["b"][1] == 2.0
+        assert not np.array_equal(outs["a"][0], outs["b"][0])
+        a.reset()
+        a.initialize(0.0, {"controller": "riapc", "rho_start": 2.0})
+        a.set("q", q + 0.05)
+        a.set("qd", qd + 0.1)
+        a.do_step(0.0, H)
+        np.testing.assert_array_equal(a.get("tau"), outs["b"][0])  # same as b after the reset
+    finally:
+        a.close()
+        b.close()
