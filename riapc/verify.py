@@ -96,7 +96,7 @@ __all__ = [
 #: Relative Frobenius gain difference above which a point fails [-].
 GAIN_TOLERANCE = 1.0e-6
 #: The stride the CLI should use by default: every 100 samples (0.1 s at h = 1 ms): 236 points of
-#: the 23.5 s PUMA-560 reference in about 40 s (see docs/verify.md).
+#: the 23.5 s PUMA-560 reference in ~45 s on an unloaded machine (~0.18 s per point; see docs/verify.md).
 DEFAULT_STRIDE = 100
 #: Frequency points of the margin computation (log-spaced from 1e-6 to 1 times pi/h).
 N_FREQ = 400
