@@ -1,0 +1,58 @@
+"""Metrics of one closed-loop run (the columns of ``summary.json``)."""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+
+from .simulate import Trace
+
+__all__ = ["run_metrics", "POST_WINDOW_S"]
+
+#: Length of the window after each disturbance in which the error growth is measured [s].
+POST_WINDOW_S = 2.0
+
+
+def run_metrics(trace: Trace, dq_max: Sequence[float], disturbances: Sequence[Any] = (), wall_s: float | None = None) -> dict[str, Any]:
+    """Summary numbers of a run.
+
+    Parameters
+    ----------
+    trace : Trace
+    dq_max : (n,) array_like [rad]
+        Position-deviation bound (a step counts as a violation when any joint exceeds it).
+    disturbances : sequence of riapc.plant.Disturbance
+        For the growth metric: after a ``position_jump`` or ``sensor_offset`` the error starts at the
+        jump itself; ``max_error_growth_rad`` is how far the error grows *beyond* it within
+        :data:`POST_WINDOW_S` (for kicks and torque pulses, the whole error in that window).
+
+    Returns
+    -------
+    dict
+        ``max_abs_error_rad``, ``rms_error_rad``, ``max_error_growth_rad`` (lists of n floats),
+        ``saturated_steps``, ``position_bound_violations``, ``infeasible_steps``, ``rho_max``,
+        ``sim_s``, ``wall_s``.
+    """
+    e = np.abs(trace.error)
+    n = e.shape[1]
+    growth = np.zeros(n)
+    for d in disturbances:
+        win = (trace.t >= d.time) & (trace.t < d.time + max(d.duration, 0.0) + POST_WINDOW_S)
+        if not win.any():
+            continue
+        base = np.abs(d.size) if d.kind in ("position_jump", "sensor_offset") else np.zeros(n)
+        growth = np.maximum(growth, np.maximum(e[win].max(axis=0) - base, 0.0))
+    h = float(trace.t[1] - trace.t[0]) if trace.t.size > 1 else 0.0
+    return {
+        "max_abs_error_rad": e.max(axis=0).tolist(),
+        "rms_error_rad": np.sqrt((e**2).mean(axis=0)).tolist(),
+        "max_error_growth_rad": growth.tolist(),
+        "saturated_steps": int(trace.saturated.sum()),
+        "position_bound_violations": int((e > np.asarray(dq_max)).any(axis=1).sum()),
+        "infeasible_steps": int((~trace.feasible).sum()),
+        "alpha_max": float(np.nanmax(trace.alpha)) if np.isfinite(trace.alpha).any() else float("nan"),
+        "rho_max": float(np.max(trace.rho)),
+        "sim_s": float(trace.t.size * h),
+        "wall_s": float(trace.meta.get("wall_s", float("nan")) if wall_s is None else wall_s),
+    }
