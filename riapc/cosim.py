@@ -31,7 +31,6 @@ from __future__ import annotations
 import ctypes
 import sys
 import time
-import zipfile
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 

@@ -60,7 +60,7 @@ def test_model_description_contents(controller_fmu):
 
 
 # ------------------------------------------------------------------------------ the class directly
-def _slave(name: str, **ints):
+def _slave(name: str):
     from fmu_src.riapc_controller import RIAPCController
 
     s = RIAPCController(instance_name=name, resources=".")
