@@ -183,6 +183,12 @@ class Controller:
         # Preallocated workspaces.
         self._x = np.empty(2 * n)
         self._X = np.empty((self._nc + 1, self._g, 2 * n, 1))
+        self._Ag = np.empty((self._g, 2 * n, 2 * n))
+        self._Bg = np.empty((self._g, 2 * n, n))
+        m_rows = 2 * (self._nc + 1) * n + 2 * self._nc * n
+        self._rows = (np.empty(m_rows), np.empty(m_rows))
+        nc1 = self._nc + 1
+        self._scales = np.concatenate([np.tile(self._tau_max, 2 * nc1), np.tile(self._dq_max, 2 * self._nc)])
         self.state = ControllerState()
         self.reset()
 
@@ -224,8 +230,9 @@ class Controller:
         """
         st = self.state
         self._lin.discrete(q, v, tau_n, st.A, st.B)
-        A = np.broadcast_to(st.A, (self._g,) + st.A.shape)
-        B = np.broadcast_to(st.B, (self._g,) + st.B.shape)
+        A, B = self._Ag, self._Bg
+        A[:] = st.A
+        B[:] = st.B
         exact = st.exact_solves == 0  # no warm start yet
         if not exact:
             try:
@@ -318,12 +325,11 @@ class Controller:
         U = K @ X  # (J, g, n, 1): K Phi^j x~
         u_now = U[0, :, :, 0]
         if self.interpolate:
-            d, e, sc = interpolation.constraint_rows(
-                np.broadcast_to(tau_future, (nc + 1, n)),
-                U[:, 0, :, 0], U[:, 1, :, 0], X[1:, 0, :n, 0], X[1:, 1, :n, 0],
-                self._tau_max, self._dq_max,
+            d, e, _ = interpolation.constraint_rows(
+                tau_future, U[:, 0, :, 0], U[:, 1, :, 0], X[1:, 0, :n, 0], X[1:, 1, :n, 0],
+                self._tau_max, self._dq_max, out=self._rows,
             )
-            res = interpolation.solve_alpha(d, e, sc)
+            res = interpolation.solve_alpha(d, e, self._scales)
             alpha, feasible, violation = res.alpha, res.feasible, res.violation
             tau_s = -((1.0 - alpha) * u_now[0] + alpha * u_now[1])
         else:

@@ -49,32 +49,50 @@ def constraint_rows(
     q_ml: np.ndarray,
     tau_max: np.ndarray,
     dq_max: np.ndarray,
+    out: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Stack the LP (11) as rows ``d * alpha <= e`` with scales ``s``.
 
     Parameters
     ----------
-    tau_nominal : (J, n) ndarray [N m]
-        tau_N(k+j), j = 0..n_c.
+    tau_nominal : (J, n) or (n,) ndarray [N m]
+        tau_N(k+j), j = 0..n_c (a single row: the same for every j).
     u_lq, u_ml : (J, n) ndarray [N m]
         :math:`K\\Phi^j\\tilde x` of each gain (the feedback is minus this).
     q_lq, q_ml : (J-1, n) ndarray [rad]
         Predicted position deviations, j = 1..n_c.
     tau_max, dq_max : (n,) ndarray [N m], [rad]
+    out : (d, e) of (m,) ndarrays, optional
+        Preallocated outputs (the controller's hot path), m = 2 J n + 2 (J-1) n.
 
     Returns
     -------
     d, e, s : (m,) ndarray
+        ``s`` (the rows' bounds) is recomputed only without ``out``; with ``out`` it is returned
+        as None and the caller keeps its own (it does not change between steps).
     """
-    base_tau = tau_nominal - u_lq  # torque at alpha = 0
-    slope_tau = u_lq - u_ml
-    slope_q = q_ml - q_lq
-    d = np.concatenate([slope_tau.ravel(), -slope_tau.ravel(), slope_q.ravel(), -slope_q.ravel()])
-    tm = np.broadcast_to(tau_max, base_tau.shape).ravel()
+    J, n = u_lq.shape
+    mt, mq = J * n, q_lq.size
+    if out is None:
+        d, e = np.empty(2 * mt + 2 * mq), np.empty(2 * mt + 2 * mq)
+    else:
+        d, e = out
+    d1, d2, d3, d4 = d[:mt].reshape(J, n), d[mt:2 * mt].reshape(J, n), d[2 * mt:2 * mt + mq], d[2 * mt + mq:]
+    e1, e2, e3, e4 = e[:mt].reshape(J, n), e[mt:2 * mt].reshape(J, n), e[2 * mt:2 * mt + mq], e[2 * mt + mq:]
+    np.subtract(u_lq, u_ml, out=d1)          # slope of tau(alpha)
+    np.negative(d1, out=d2)
+    np.subtract(q_ml, q_lq, out=d3.reshape(q_lq.shape))
+    np.negative(d3, out=d4)
+    np.subtract(tau_nominal, u_lq, out=e2)   # tau at alpha = 0 (temporarily in e2)
+    np.subtract(tau_max, e2, out=e1)          # tau_M - tau(0)
+    np.add(tau_max, e2, out=e2)               # tau_M + tau(0)
+    np.subtract(dq_max, q_lq, out=e3.reshape(q_lq.shape))
+    np.add(dq_max, q_lq, out=e4.reshape(q_lq.shape))
+    if out is not None:
+        return d, e, None
+    tm = np.broadcast_to(tau_max, (J, n)).ravel()
     qm = np.broadcast_to(dq_max, q_lq.shape).ravel()
-    e = np.concatenate([tm - base_tau.ravel(), tm + base_tau.ravel(), qm - q_lq.ravel(), qm + q_lq.ravel()])
-    s = np.concatenate([tm, tm, qm, qm])
-    return d, e, s
+    return d, e, np.concatenate([tm, tm, qm, qm])
 
 
 def _worst(d: np.ndarray, e: np.ndarray, s: np.ndarray, alpha: float) -> float:
@@ -99,10 +117,11 @@ def solve_alpha(d: np.ndarray, e: np.ndarray, s: np.ndarray | None = None) -> Al
         s = np.ones_like(d)
     pos = d > 0.0
     neg = d < 0.0
-    zero = ~(pos | neg)
-    hi = min(1.0, float(np.min(e[pos] / d[pos]))) if pos.any() else 1.0
-    lo = max(0.0, float(np.max(e[neg] / d[neg]))) if neg.any() else 0.0
-    flat_ok = bool(np.all(e[zero] >= 0.0)) if zero.any() else True
+    zero = d == 0.0
+    ratio = np.divide(e, d, out=np.zeros_like(e), where=~zero)
+    hi = float(np.min(ratio, where=pos, initial=1.0))
+    lo = float(np.max(ratio, where=neg, initial=0.0))
+    flat_ok = bool(np.all(e >= 0.0, where=zero))
     if lo <= hi and flat_ok:
         return AlphaResult(lo, True, _worst(d, e, s, lo))
     # Fallback: minimise f(a) = max_r (d_r a - e_r)/s_r over [0, 1] (convex, piecewise linear).

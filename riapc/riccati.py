@@ -56,7 +56,7 @@ def lq_gain(A: np.ndarray, B: np.ndarray, P: np.ndarray, R: np.ndarray) -> np.nd
     Shapes: ``A (..., nx, nx)``, ``B (..., nx, nu)``, ``P (..., nx, nx)``, ``R (..., nu, nu)``;
     returns ``K (..., nu, nx)``.
     """
-    BtP = np.swapaxes(B, -1, -2) @ P
+    BtP = B.mT @ P
     return np.linalg.solve(R + BtP @ B, BtP @ A)
 
 
@@ -84,7 +84,7 @@ def lyapunov_doubling(
     P = S.copy()
     F = Phi.copy()
     for i in range(1, max_iter + 1):
-        P += np.swapaxes(F, -1, -2) @ P @ F
+        P += F.mT @ P @ F
         F = F @ F
         if i >= min_iter:
             size = np.abs(F).sum(axis=-1).max()
@@ -125,12 +125,12 @@ def newton_step(
     """
     K0 = lq_gain(A, B, P, R)
     Phi = A - B @ K0
-    S = Q + np.swapaxes(K0, -1, -2) @ R @ K0
+    S = Q + K0.mT @ R @ K0
     P_new, iters = lyapunov_doubling(Phi, S, min_iter=min_iter)
-    P_new = 0.5 * (P_new + np.swapaxes(P_new, -1, -2))
-    BtP = np.swapaxes(B, -1, -2) @ P_new
+    P_new = 0.5 * (P_new + P_new.mT)
+    BtP = B.mT @ P_new
     BtPA = BtP @ A
     K_new = np.linalg.solve(R + BtP @ B, BtPA)
-    res = np.swapaxes(A, -1, -2) @ (P_new @ A) - np.swapaxes(BtPA, -1, -2) @ K_new + Q - P_new
+    res = A.mT @ (P_new @ A) - BtPA.mT @ K_new + Q - P_new
     rel = np.sqrt((res * res).sum(axis=(-2, -1)) / (P_new * P_new).sum(axis=(-2, -1)))
     return P_new, K_new, rel, iters
