@@ -2,16 +2,46 @@
 
 from __future__ import annotations
 
+import os
+import tempfile
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 import pinocchio as pin
 
 if TYPE_CHECKING:  # pragma: no cover
+    from riapc.scenario import Scenario
+    from riapc.simulate import Trace
     from riapc.trajectory import Reference
 
-__all__ = ["plot_reference"]
+__all__ = [
+    "plot_reference", "ee_path", "plot_task_space", "plot_link", "plot_rho", "run_figures",
+    "LINK_JOINTS", "PAPER_FIGURES",
+]
+
+#: Joints (1-based) that get a per-link figure (the paper shows links 2 and 3).
+LINK_JOINTS = (2, 3)
+#: Presentation only: paper-numbered copies of the figures of the scenarios named like the paper's.
+#: Keys: ``("task_space", None)``, ``(scenario, joint)`` and ``(scenario, "rho")``.
+PAPER_FIGURES: dict[tuple[str, Any], str] = {
+    ("task_space", None): "fig2_task_space.png",
+    ("nominal", 2): "fig3_nominal_link2.png",
+    ("nominal", 3): "fig4_nominal_link3.png",
+    ("uncertain", 2): "fig5_uncertain_link2.png",
+    ("uncertain", 3): "fig6_uncertain_link3.png",
+    ("uncertain", "rho"): "fig7_rho.png",
+}
+#: Paper scenarios whose presence triggers the Fig. 2 copy.
+_PAPER_SCENARIOS = ("nominal", "uncertain")
+#: Line style per controller (others get matplotlib's cycle).
+_STYLE = {
+    "lq": {"color": "tab:gray", "ls": "-"},
+    "lq_robust": {"color": "tab:red", "ls": "-"},
+    "iapc": {"color": "tab:blue", "ls": "--"},
+    "riapc": {"color": "tab:green", "ls": "-"},
+    "qp_mpc": {"color": "tab:purple", "ls": ":"},
+}
 
 
 def _pyplot():
@@ -93,3 +123,272 @@ def plot_reference(reference: "Reference", model: pin.Model, path: str | Path, f
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _save(fig: Any, path: Path) -> Path:
+    """Save ``fig`` as PNG through a temporary file + ``os.replace`` (never a half-written file)."""
+    plt = _pyplot()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png", dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=100)
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    finally:
+        plt.close(fig)
+    return path
+
+
+def _style(name: str) -> dict[str, Any]:
+    return dict(_STYLE.get(name, {}))
+
+
+def plot_task_space(
+    references: Mapping[str, tuple["Reference", pin.Model]],
+    traces: Mapping[tuple[str, str], "Trace"],
+    path: str | Path,
+    frame: str = "ee",
+) -> Path:
+    """3-D task-space reference and the actual end-effector paths of every run (Fig. 2).
+
+    Parameters
+    ----------
+    references : mapping
+        ``{scenario: (reference, controller_model)}``; one 3-D panel per scenario, the reference
+        path drawn from the controller model's forward kinematics over the run's span.
+    traces : mapping
+        ``{(scenario, controller): Trace}`` (``ee_pos`` (N, 3) [m] of the true robot).
+    path : str or Path
+        Output PNG.
+    frame : str
+        Tool frame of the reference path.
+
+    Returns
+    -------
+    Path
+    """
+    plt = _pyplot()
+    names = list(references)
+    fig = plt.figure(figsize=(6.5 * len(names), 6.5))
+    for i, sname in enumerate(names):
+        ref, model = references[sname]
+        runs = {c: tr for (s, c), tr in traces.items() if s == sname and tr.t.size}
+        ax = fig.add_subplot(1, len(names), i + 1, projection="3d")
+        if runs:
+            t0 = min(float(tr.t[0]) for tr in runs.values())
+            t1 = max(float(tr.t[-1]) for tr in runs.values())
+        else:
+            t0, t1 = float(ref.t[0]), float(ref.t[-1])
+        k0, k1 = ref.index(t0), ref.index(t1) + 1
+        stride = max(1, (k1 - k0) // 2000)
+        sub = ref.q[k0:k1:stride]
+        data = model.createData()
+        fid = model.getFrameId(frame)
+        pts = []
+        for q in sub:
+            pin.framesForwardKinematics(model, data, q)
+            pts.append(data.oMf[fid].translation.copy())
+        p = np.array(pts).reshape(-1, 3)
+        ax.plot(p[:, 0], p[:, 1], p[:, 2], "k-", lw=2.5, alpha=0.35, label="reference")
+        w = ref.waypoints
+        if w.size:
+            ax.scatter(w[:, 0], w[:, 1], w[:, 2], c="k", s=25, marker="o", label="waypoints")
+        for cname, tr in runs.items():
+            st = max(1, tr.t.size // 3000)
+            e = tr.ee_pos[::st]
+            ax.plot(e[:, 0], e[:, 1], e[:, 2], lw=1.0, label=cname, **_style(cname))
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_zlabel("z [m]")
+        ax.set_title(f"{sname}: end-effector path, {t0:.2f} - {t1:.2f} s")
+        ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    return _save(fig, Path(path))
+
+
+def plot_link(
+    traces: Mapping[str, "Trace"],
+    joint: int,
+    tau_max: Sequence[float],
+    dq_max: Sequence[float] | None,
+    path: str | Path,
+    title: str = "",
+    disturbance_times: Sequence[float] = (),
+) -> Path:
+    """Input torque, tracking error and alpha of one joint, the controllers overlaid (Figs. 3-6).
+
+    Parameters
+    ----------
+    traces : mapping
+        ``{controller: Trace}`` of one scenario.
+    joint : int
+        1-based joint number.
+    tau_max : (n,) sequence [N m]
+        Actuator bounds tau_M (dashed lines at +-tau_M[joint]).
+    dq_max : (n,) sequence [rad], optional
+        Position-deviation bound (dotted lines in the error panel).
+    path : str or Path
+        Output PNG.
+    title : str
+        Figure title.
+    disturbance_times : sequence of float
+        Marked with vertical lines [s].
+
+    Returns
+    -------
+    Path
+
+    Notes
+    -----
+    The torque panel shows the torque the actuator applied (``tau_applied``, solid) and the
+    command (``tau``, thin, where it differs: saturation); its axis is limited to 1.6 tau_M so that
+    a large clipped command does not hide the bound.
+    """
+    plt = _pyplot()
+    j = int(joint) - 1
+    tm = float(tau_max[j])
+    fig, axes = plt.subplots(3, 1, figsize=(11, 8.5), sharex=True)
+    a_tau, a_err, a_alpha = axes
+    big = 0.0
+    for cname, tr in traces.items():
+        if not tr.t.size:
+            continue
+        st = _style(cname)
+        a_tau.plot(tr.t, tr.tau_applied[:, j], lw=1.2, label=f"{cname} (applied)", **st)
+        if np.any(np.abs(tr.tau[:, j] - tr.tau_applied[:, j]) > 1e-9):
+            a_tau.plot(tr.t, tr.tau[:, j], lw=0.6, alpha=0.5, color=st.get("color"), ls=":", label=f"{cname} (command)")
+        big = max(big, float(np.nanmax(np.abs(tr.tau[:, j]))))
+        a_err.plot(tr.t, tr.error[:, j], lw=1.2, label=cname, **st)
+        a_alpha.plot(tr.t, tr.alpha, lw=1.2, label=cname, **st)
+    for a in (a_tau, a_err, a_alpha):
+        for td in disturbance_times:
+            a.axvline(td, color="k", lw=0.6, alpha=0.3)
+        a.grid(True, alpha=0.3)
+    a_tau.axhline(tm, color="k", ls="--", lw=1.0, label="+-tau_M")
+    a_tau.axhline(-tm, color="k", ls="--", lw=1.0)
+    lim = min(max(big, tm) * 1.1, 1.6 * tm)
+    a_tau.set_ylim(-lim, lim)
+    a_tau.set_ylabel(f"torque joint {joint} [N m]")
+    a_tau.legend(fontsize=7, ncol=3, loc="best")
+    if dq_max is not None:
+        d = float(dq_max[j])
+        a_err.axhline(d, color="k", ls=":", lw=1.0, label="+-dq_max")
+        a_err.axhline(-d, color="k", ls=":", lw=1.0)
+    a_err.set_ylabel(f"error q_ref - q, joint {joint} [rad]")
+    a_err.legend(fontsize=7, ncol=4, loc="best")
+    a_alpha.set_ylabel("alpha [-]")
+    a_alpha.set_ylim(-0.05, 1.05)
+    a_alpha.set_xlabel("t [s]")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, Path(path))
+
+
+def plot_rho(traces: Mapping[str, "Trace"], path: str | Path, title: str = "",
+             disturbance_times: Sequence[float] = ()) -> Path:
+    """The uncertainty bound rho of the controllers that adapt it (Fig. 7).
+
+    Parameters
+    ----------
+    traces : mapping
+        ``{controller: Trace}`` (only those with a non-constant rho are meaningful).
+    path : str or Path
+    title : str
+    disturbance_times : sequence of float
+        Marked with vertical lines [s].
+
+    Returns
+    -------
+    Path
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(11, 4.5))
+    for cname, tr in traces.items():
+        ax.plot(tr.t, tr.rho, lw=1.3, label=cname, **_style(cname))
+    for td in disturbance_times:
+        ax.axvline(td, color="k", lw=0.6, alpha=0.3)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("rho [N m]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best")
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    return _save(fig, Path(path))
+
+
+def _copy(src: Path, dst: Path) -> Path:
+    data = src.read_bytes()
+    fd, tmp = tempfile.mkstemp(prefix=f".{dst.stem}.", suffix=".png", dir=dst.parent)
+    with os.fdopen(fd, "wb") as f:
+        f.write(data)
+    os.chmod(tmp, 0o666 & ~_umask())
+    os.replace(tmp, dst)
+    return dst
+
+
+def run_figures(scenarios: Sequence["Scenario"], traces: Mapping[tuple[str, str], "Trace"], out: str | Path) -> list[Path]:
+    """Every figure of a ``riapc run`` into ``out``; figures without data are skipped.
+
+    Generic names: ``task_space.png``, ``<scenario>_link<j>.png`` (j in :data:`LINK_JOINTS`),
+    ``<scenario>_rho.png`` (controllers whose rho changes); plus the paper-numbered copies of
+    :data:`PAPER_FIGURES` for the scenarios named like the paper's.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+    traces : mapping
+        ``{(scenario name, controller): Trace}``.
+    out : str or Path
+
+    Returns
+    -------
+    list of Path
+        The written files.
+    """
+    out = Path(out)
+    written: list[Path] = []
+
+    def copy(key: tuple[str, Any], src: Path) -> None:
+        if key in PAPER_FIGURES:
+            written.append(_copy(src, out / PAPER_FIGURES[key]))
+
+    have = [sc for sc in scenarios if any(s == sc.name and tr.t.size for (s, _), tr in traces.items())]
+    if not have:
+        return written
+    p = plot_task_space({sc.name: (sc.reference, sc.controller_model) for sc in have}, traces, out / "task_space.png")
+    written.append(p)
+    if any(sc.name in _PAPER_SCENARIOS for sc in have):
+        copy(("task_space", None), p)
+    for sc in have:
+        runs = {c: tr for (s, c), tr in traces.items() if s == sc.name and tr.t.size}
+        times = [d.time for d in sc.disturbances if runs and min(t.t[0] for t in runs.values()) <= d.time <= max(t.t[-1] for t in runs.values())]
+        n = sc.reference.n_joints
+        tau_m = np.asarray(sc.controller_settings.tau_max, float)
+        dq = np.asarray(sc.controller_settings.dq_max, float)
+        for j in LINK_JOINTS:
+            if j > n:
+                continue
+            p = plot_link(runs, j, tau_m, dq, out / f"{sc.name}_link{j}.png",
+                          title=f"{sc.name}: link {j} (input torque, tracking error, alpha)", disturbance_times=times)
+            written.append(p)
+            copy((sc.name, j), p)
+        adaptive = {c: tr for c, tr in runs.items() if np.ptp(tr.rho) > 0.0}
+        if adaptive:
+            p = plot_rho(adaptive, out / f"{sc.name}_rho.png", title=f"{sc.name}: uncertainty bound rho",
+                         disturbance_times=times)
+            written.append(p)
+            copy((sc.name, "rho"), p)
+    return written
