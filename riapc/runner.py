@@ -547,6 +547,7 @@ def run_scenarios(
     engine: str = "fmu",
     progress: bool = True,
     figures: bool = True,
+    fmus: tuple[str | Path, str | Path] | None = None,
 ) -> dict[str, Any]:
     """Run every controller on each scenario and write the results into ``out``.
 
@@ -564,6 +565,8 @@ def run_scenarios(
         tqdm bars on stderr.
     figures : bool
         Write the PNG figures (:func:`riapc.plots.run_figures`).
+    fmus : (controller_fmu, plant_fmu), optional
+        The FMUs of the ``"fmu"`` engine; default :func:`ensure_fmus` ``(out)``.
 
     Returns
     -------
@@ -594,7 +597,7 @@ def run_scenarios(
     if engine == "fmu":
         from . import cosim as cs
 
-        c_fmu, p_fmu = ensure_fmus(out)
+        c_fmu, p_fmu = (Path(fmus[0]), Path(fmus[1])) if fmus is not None else ensure_fmus(out)
         cvars, pvars = fmu_variable_names(c_fmu), fmu_variable_names(p_fmu)
         for sc, ctrls in plan:
             for c in ctrls:
