@@ -133,14 +133,17 @@ def test_rho_grows_in_the_uncertain_scenario(lib_run: tuple[Path, dict]) -> None
     assert _run(doc, "uncertain", "iapc")["rho_max"] == 0.0
 
 
-@pytest.mark.xfail(strict=True, reason="measured (library, 4.7-5.3 s): rho at 5.3 s is 26.2 N m nominal vs 20.7 uncertain "
-                   "(riapc); the payload alone leaves rho ~0 before 4.8 s, so 'rho grows under the payload' does not "
-                   "show on this span")
-def test_rho_larger_under_the_payload_than_nominal(lib_run: tuple[Path, dict]) -> None:
-    out, _ = lib_run
-    for c in ("lq_robust", "riapc"):
-        nom, unc = _csv(out / f"nominal_{c}.csv"), _csv(out / f"uncertain_{c}.csv")
-        assert unc["rho"][-1] > nom["rho"][-1]
+def test_rho_larger_under_the_payload_over_the_whole_run(tmp_path: Path) -> None:
+    """Over the whole scenario (both disturbances) RIAPC's rho ends higher with the model error.
+
+    (On the short span alone it does not: the payload by itself leaves rho ~0 before 4.8 s, and
+    right after the first jump rho rises about as fast in both scenarios.)  ~16 s of wall time.
+    """
+    scs = runner.load_scenarios(["nominal", "uncertain"])
+    doc = runner.run_scenarios(scs, ["riapc"], tmp_path, engine="library", progress=False, figures=False)
+    nom, unc = _run(doc, "nominal", "riapc"), _run(doc, "uncertain", "riapc")
+    assert not nom["diverged"] and not unc["diverged"]
+    assert unc["rho_max"] > 1.2 * nom["rho_max"]
 
 
 # ------------------------------------------------------------------------------------------ CLI, divergence
