@@ -343,7 +343,7 @@ def fmu_parameters(
         pp[key] = prm[key]
     offset = np.asarray(prm.get("payload_offset", (0.0, 0.0, 0.0)), float)
     if np.any(offset != 0.0):
-        if plant_vars is not None and "payload_offset[1]" in plant_vars:
+        if plant_vars is None or "payload_offset[1]" in plant_vars:  # None: checked once the FMU is known
             pp["payload_offset"] = offset.tolist()
         else:
             raise refuse(f"[plant] payload_offset = {offset.tolist()}: the plant FMU places the payload at the ee frame's "
@@ -592,7 +592,6 @@ def run_scenarios(
             for c in ctrls:
                 fmu_parameters(sc, c)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     sim = None
     if engine == "fmu":
         from . import cosim as cs
@@ -602,6 +601,8 @@ def run_scenarios(
         for sc, ctrls in plan:
             for c in ctrls:
                 fmu_parameters(sc, c, cvars, pvars)
+    out.mkdir(parents=True, exist_ok=True)
+    if engine == "fmu":
         sim = cs.CoSimulation(c_fmu, p_fmu, h=plan[0][0].reference.h)
     doc: dict[str, Any] = {"engine": engine, "out": str(out), "runs": [], "files": [], "figures": []}
     traces: dict[tuple[str, str], Trace] = {}

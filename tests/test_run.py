@@ -235,8 +235,10 @@ def test_fmu_parameters_mapping_and_refusals() -> None:
     assert runner.fmu_parameters(odd, "riapc")[0]["epsilon"] == 2.0
     unc = scenario.load("uncertain")
     if any(unc.plant_params["payload_offset"]):
+        assert runner.fmu_parameters(unc, "riapc")[1]["payload_offset"] == unc.plant_params["payload_offset"]
+        no_offset = {"payload_mass": {}, "q_start[1]": {}}  # an FMU without payload_offset[i]
         with pytest.raises(runner.FmuScenarioError, match="payload_offset"):
-            runner.fmu_parameters(unc, "riapc")
+            runner.fmu_parameters(unc, "riapc", plant_vars=no_offset)
 
 
 @pytest.mark.skipif(not HAS_COSIM, reason="riapc.cosim (fmpy) is not available: the FMU engine cannot run")
@@ -255,7 +257,7 @@ def test_fmu_engine_matches_library(controller_fmu: Path, plant_fmu: Path, lib_r
         for key in ("q2", "q3", "tau2", "tau3", "alpha", "rho"):
             assert np.allclose(a[key], b[key], rtol=1e-7, atol=1e-7), key
     uncertain = runner.load_scenarios(["uncertain"], T0, T1)
-    if any(uncertain[0].plant_params["payload_offset"]):
+    if any(uncertain[0].plant_params["payload_offset"]) and "payload_offset[1]" not in runner.fmu_variable_names(plant_fmu):
         with pytest.raises(runner.FmuScenarioError, match="--engine library"):
             runner.run_scenarios(uncertain, None, tmp_path / "u", engine="fmu", progress=False,
                                  fmus=(controller_fmu, plant_fmu))
