@@ -38,16 +38,19 @@ UNITS = {
     "qd": "rad/s",
     "tau_applied": "N.m",
     "ee_pos": "m",
+    "q_true": "rad",
+    "qd_true": "rad/s",
     "q_start": "rad",
     "qd_start": "rad/s",
     "tau_max": "N.m",
     "payload_mass": "kg",
+    "payload_offset": "m",
     "dist1_time": "s",
     "dist2_time": "s",
     "dist_duration": "s",
 }
 #: Display units by base name (riapc.fmubuild adds them to the unit definitions).
-DISPLAY_UNITS = {"q": "deg", "qd": "deg/s", "q_start": "deg", "qd_start": "deg/s"}
+DISPLAY_UNITS = {"q": "deg", "qd": "deg/s", "q_true": "deg", "qd_true": "deg/s", "q_start": "deg", "qd_start": "deg/s"}
 
 #: Start pose if riapc.trajectory is not available [rad]: elbow up, wrist bent, clear of limits
 #: (= the first pose of the default pick-and-place, PUMA560_POSES_DEG[0]).
@@ -108,12 +111,15 @@ class PUMA560Plant(Fmi2Slave):
         self._qd = np.array(d["qd"], float)
         self._tau_applied = np.zeros(n)
         self._ee_pos = np.zeros(3)
+        self._q_true = np.array(d["q"], float)
+        self._qd_true = np.array(d["qd"], float)
         self.saturated = False
         # parameters
         self._q_start = np.array(d["q"], float)
         self._qd_start = np.array(d["qd"], float)
         self._tau_max = np.array(robots.PUMA560_TAU_MAX, float)
         self.payload_mass = 0.0
+        self._payload_offset = np.zeros(3)
         self.mass_scale = 1.0
         self.length_scale = 1.0
         self.friction = False
@@ -135,10 +141,13 @@ class PUMA560Plant(Fmi2Slave):
             Boolean("saturated", causality=out, variability=Fmi2Variability.discrete, description="any joint's input torque was clipped in the last step")
         )
         self._vector("ee_pos", self._ee_pos, out, "end-effector (frame ee) position in the world frame, axis", 3)
+        self._vector("q_true", self._q_true, out, "true joint position (no sensor offset; for logging and metrics)", n)
+        self._vector("qd_true", self._qd_true, out, "true joint velocity (for logging and metrics)", n)
         self._vector("q_start", self._q_start, par, "initial joint position", n, fixed)
         self._vector("qd_start", self._qd_start, par, "initial joint velocity", n, fixed)
         self._vector("tau_max", self._tau_max, par, "actuator torque limit (> 0)", n, fixed)
         self.register_variable(Real("payload_mass", causality=par, variability=fixed, description="unmodelled payload at the ee frame (>= 0)"))
+        self._vector("payload_offset", self._payload_offset, par, "payload centre of mass in the ee frame, axis", 3, fixed)
         self.register_variable(Real("mass_scale", causality=par, variability=fixed, description="factor on every link mass and inertia (> 0) [-]"))
         self.register_variable(Real("length_scale", causality=par, variability=fixed, description="factor on every link length and COM lever (> 0) [-]"))
         self.register_variable(Boolean("friction", causality=par, variability=fixed, description="apply the PUMA-560 viscous + Coulomb joint friction"))
@@ -174,14 +183,16 @@ class PUMA560Plant(Fmi2Slave):
 
     def _parameter_key(self) -> tuple:
         return (
-            tuple(self._q_start), tuple(self._qd_start), tuple(self._tau_max), float(self.payload_mass), float(self.mass_scale),
+            tuple(self._q_start), tuple(self._qd_start), tuple(self._tau_max), float(self.payload_mass),
+            tuple(self._payload_offset), float(self.mass_scale),
             float(self.length_scale), bool(self.friction), int(self.substeps), str(self.dist_kind), float(self.dist1_time),
             tuple(self._dist1_size), float(self.dist2_time), tuple(self._dist2_size), float(self.dist_duration),
         )
 
     def _check_parameters(self) -> str | None:
         """The first invalid parameter as a message naming it, or None."""
-        for name, arr in (("q_start", self._q_start), ("qd_start", self._qd_start), ("dist1_size", self._dist1_size), ("dist2_size", self._dist2_size)):
+        for name, arr in (("q_start", self._q_start), ("qd_start", self._qd_start), ("dist1_size", self._dist1_size),
+                          ("dist2_size", self._dist2_size), ("payload_offset", self._payload_offset)):
             for i, x in enumerate(arr):
                 if not math.isfinite(x):
                     return f"parameter {name}[{i + 1}] = {x!r} must be finite"
@@ -214,7 +225,8 @@ class PUMA560Plant(Fmi2Slave):
             return
         try:
             model = robots.perturbed(
-                _base_model(), mass_scale=float(self.mass_scale), length_scale=float(self.length_scale), payload_mass=float(self.payload_mass)
+                _base_model(), mass_scale=float(self.mass_scale), length_scale=float(self.length_scale),
+                payload_mass=float(self.payload_mass), payload_offset=self._payload_offset.copy(),
             )
             events = tuple(
                 Disturbance(time=float(t), kind=str(self.dist_kind), size=size.copy(), duration=float(self.dist_duration))
@@ -234,6 +246,8 @@ class PUMA560Plant(Fmi2Slave):
         q, qd = p.measure()
         self._q[:] = q
         self._qd[:] = qd
+        self._q_true[:] = p.state.q
+        self._qd_true[:] = p.state.v
         self._tau_applied[:] = p.state.tau_applied
         self.saturated = bool(p.state.saturated)
         self._ee_pos[:] = p.ee_pos

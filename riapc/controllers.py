@@ -17,8 +17,10 @@ One step, the path a reader can follow:
    update both gains by one warm Newton-Kleinman step (exact DARE on the first step and whenever the
    residual guard trips), :math:`\Phi = A - BK`;
 3. predictions :math:`\Phi^j\tilde x`, j = 0..n_c, for both gains (one batched product per j);
-4. alpha from the LP (11) in closed form;
-5. robust term: rho update (13)-(16) from the previous step's sensitivities, then (12);
+4. robust term: rho update (13)-(16) from the previous step's sensitivities, then (12) (it does
+   not depend on alpha);
+5. alpha from the LP (11) in closed form (with ``robust_in_constraints`` the LP bounds the torque
+   including the robust term, so that RIAPC keeps IAPC's feasibility, as section 5 claims);
 6. torque, and the sensitivities the next step's rho update needs.
 """
 
@@ -90,7 +92,8 @@ class ControllerState:
     have_previous: bool = False
     """Whether the sensitivities below belong to a previous step."""
     tau_fb_prev: np.ndarray | None = None
-    """(n,) whole feedback torque of the previous step [N m]."""
+    """(n,) torque the adaptation cost penalises, of the previous step (the whole feedback torque,
+    or the robust term only: ``rho_cost_torque``) [N m]."""
     dxi_drho_prev: np.ndarray | None = None
     """(2n,) sensitivity of the next error to rho [per N m]."""
     dtau_drho_prev: np.ndarray | None = None
@@ -182,6 +185,7 @@ class Controller:
         self._nc = s.horizon
         # Preallocated workspaces.
         self._x = np.empty(2 * n)
+        self._zero_n = np.zeros(n)
         self._X = np.empty((self._nc + 1, self._g, 2 * n, 1))
         self._Ag = np.empty((self._g, 2 * n, 2 * n))
         self._Bg = np.empty((self._g, 2 * n, n))
@@ -324,18 +328,7 @@ class Controller:
             np.matmul(Phi, X[j], out=X[j + 1])
         U = K @ X  # (J, g, n, 1): K Phi^j x~
         u_now = U[0, :, :, 0]
-        if self.interpolate:
-            d, e, _ = interpolation.constraint_rows(
-                tau_future, U[:, 0, :, 0], U[:, 1, :, 0], X[1:, 0, :n, 0], X[1:, 1, :n, 0],
-                self._tau_max, self._dq_max, out=self._rows,
-            )
-            res = interpolation.solve_alpha(d, e, self._scales)
-            alpha, feasible, violation = res.alpha, res.feasible, res.violation
-            tau_s = -((1.0 - alpha) * u_now[0] + alpha * u_now[1])
-        else:
-            alpha, feasible, violation = 0.0, True, float("nan")
-            tau_s = -u_now[0]
-
+        # Robust term first: it depends on xi and on the previous step only, not on alpha.
         if self.use_robust:
             xi = -x
             rho = st.rho
@@ -352,9 +345,25 @@ class Controller:
             st.dtau_drho_prev[:] = sens
             st.rho = rho
         else:
-            tau_r = np.zeros(n)
+            tau_r = self._zero_n
+
+        if self.interpolate:
+            # The LP bounds the torque that is applied: with robust_in_constraints the (held)
+            # robust torque is part of the predicted torque at every j.
+            tau_pred = tau_future + tau_r if (self.use_robust and s.robust_in_constraints) else tau_future
+            d, e, _ = interpolation.constraint_rows(
+                tau_pred, U[:, 0, :, 0], U[:, 1, :, 0], X[1:, 0, :n, 0], X[1:, 1, :n, 0],
+                self._tau_max, self._dq_max, out=self._rows,
+            )
+            res = interpolation.solve_alpha(d, e, self._scales)
+            alpha, feasible, violation = res.alpha, res.feasible, res.violation
+            tau_s = -((1.0 - alpha) * u_now[0] + alpha * u_now[1])
+        else:
+            alpha, feasible, violation = 0.0, True, float("nan")
+            tau_s = -u_now[0]
+
         tau_fb = tau_s + tau_r
-        st.tau_fb_prev[:] = tau_fb
+        st.tau_fb_prev[:] = tau_fb if s.rho_cost_torque == "feedback" else tau_r
         st.have_previous = True
         st.alpha = alpha
         st.steps += 1

@@ -444,7 +444,10 @@ class CoSimulation:
         n = N_JOINTS
         # Hot-path buffers: the controller reads q, qd straight from the plant's output buffer and the
         # plant reads tau straight from the controller's (no per-step Python lists).
-        self._p_vr, self._p_val, self._p_out = p.real_buffer(_names("q", n) + _names("qd", n) + _names("tau_applied", n) + _names("ee_pos", 3))
+        self._p_vr, self._p_val, self._p_out = p.real_buffer(
+            _names("q", n) + _names("qd", n) + _names("tau_applied", n) + _names("ee_pos", 3)
+            + _names("q_true", n) + _names("qd_true", n)
+        )
         self._c_in_vr, _, _ = c.real_buffer(_names("q", n) + _names("qd", n))
         self._c_vr, self._c_val, self._c_out = c.real_buffer(_names("tau", n) + ["alpha", "rho"])
         self._p_in_vr, _, _ = p.real_buffer(_names("tau", n))
@@ -621,9 +624,9 @@ class CoSimulation:
                 chk_c("fmi2GetReal", c_get(cc, c_vr, n_c, c_val))
             for k in range(steps):
                 t = tr.t[k]
-                tr.q[k] = p_out[:n]
-                tr.qd[k] = p_out[n:n2]
-                tr.ee_pos[k] = p_out[3 * n:]
+                tr.q[k] = p_out[3 * n + 3:4 * n + 3]  # the true state (q, qd below are what sensors read)
+                tr.qd[k] = p_out[4 * n + 3:]
+                tr.ee_pos[k] = p_out[3 * n:3 * n + 3]
                 if ext is not None:
                     i = ext.index(t)
                     ref_np[:n] = ext.q[i]

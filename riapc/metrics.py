@@ -23,9 +23,10 @@ def run_metrics(trace: Trace, dq_max: Sequence[float], disturbances: Sequence[An
     dq_max : (n,) array_like [rad]
         Position-deviation bound (a step counts as a violation when any joint exceeds it).
     disturbances : sequence of riapc.plant.Disturbance
-        For the growth metric: after a ``position_jump`` or ``sensor_offset`` the error starts at the
-        jump itself; ``max_error_growth_rad`` is how far the error grows *beyond* it within
-        :data:`POST_WINDOW_S` (for kicks and torque pulses, the whole error in that window).
+        For the growth metric: after a ``position_jump`` the (true) error starts at the jump itself;
+        ``max_error_growth_rad`` is how far it grows *beyond* the jump within :data:`POST_WINDOW_S`.
+        For a sensor offset, a kick or a torque pulse the true error starts at 0, so the growth is
+        the whole error in that window.  Errors are always of the true state (``trace.q``).
 
     Returns
     -------
@@ -41,7 +42,7 @@ def run_metrics(trace: Trace, dq_max: Sequence[float], disturbances: Sequence[An
         win = (trace.t >= d.time) & (trace.t < d.time + max(d.duration, 0.0) + POST_WINDOW_S)
         if not win.any():
             continue
-        base = np.abs(d.size) if d.kind in ("position_jump", "sensor_offset") else np.zeros(n)
+        base = np.abs(d.size) if d.kind == "position_jump" else np.zeros(n)
         growth = np.maximum(growth, np.maximum(e[win].max(axis=0) - base, 0.0))
     h = float(trace.t[1] - trace.t[0]) if trace.t.size > 1 else 0.0
     return {

@@ -81,6 +81,14 @@ class ControllerSettings:
     rho_sensitivity: str = "per_second"
     """dxi_k/drho_{k-1}: "per_second" = -B_c s (the printed (15) with its 1/h, B = h B_c);
     "discrete" = -B s (the exact one-step sensitivity of the discrete model)."""
+    rho_cost_torque: str = "feedback"
+    """Which torque the adaptation cost J_k of (14) penalises with R_ad: "feedback" = the whole
+    feedback torque tau~ = tau~_s + tau~_r (the paper's notation in section 5); "robust" = only the
+    robust term tau~_r (a reading under which rho settles near the (15)-sensitivity scale)."""
+    robust_in_constraints: bool = True
+    """RIAPC: include the robust torque (held over the horizon) in the LP's predicted torque, so
+    the applied torque stays within tau_M.  The paper is silent; False is its literal reading
+    (IAPC's LP alone, the robust term added after it, which can push the torque past tau_M)."""
     relinearize_every: int = 1
     """Re-linearise and recompute the gains every this many steps (the paper's cost saving) [steps]."""
     discretization: str = "euler"
@@ -116,12 +124,14 @@ class ControllerSettings:
         if self.horizon > 10000:
             raise SettingsError(f"horizon: {self.horizon} samples is beyond any use (max 10000)")
         choices = {"robust_surface": ("paper", "riccati"), "rho_sensitivity": ("per_second", "discrete"),
+                   "rho_cost_torque": ("feedback", "robust"),
                    "discretization": ("euler", "zoh"), "qp_solver": ("osqp", "daqp")}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise SettingsError(f"{name}: expected one of {allowed}, got {getattr(self, name)!r}")
-        if not isinstance(self.lookahead, bool):
-            raise SettingsError(f"lookahead: must be true or false, got {self.lookahead!r}")
+        for name in ("lookahead", "robust_in_constraints"):
+            if not isinstance(getattr(self, name), bool):
+                raise SettingsError(f"{name}: must be true or false, got {getattr(self, name)!r}")
         n = len(self.tau_max)
         self._check_sizes(n)
         for name in ("state_weight", "robust_weight", "adapt_state_weight"):

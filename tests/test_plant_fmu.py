@@ -115,7 +115,7 @@ def test_model_description_contents(plant_fmu):
     ms = root.find("ModelStructure")
     assert [int(u.get("index")) for u in ms.find("Outputs")] == sorted(outputs)
     assert [int(u.get("index")) for u in ms.find("InitialUnknowns")] == sorted(outputs)
-    assert len(outputs) == 6 + 6 + 6 + 1 + 3
+    assert len(outputs) == 6 + 6 + 6 + 1 + 3 + 6 + 6  # q, qd, tau_applied, saturated, ee_pos, q_true, qd_true
     de = root.find("DefaultExperiment")
     assert float(de.get("startTime")) == 0.0 and float(de.get("stepSize")) == 0.001
 

@@ -121,29 +121,34 @@ def test_alpha_rises_at_the_disturbance_and_returns_to_zero(lib_run: tuple[Path,
 
 
 def test_rho_grows_in_the_uncertain_scenario(lib_run: tuple[Path, dict]) -> None:
-    """The robust controllers adapt rho after the disturbance; IAPC has no robust term."""
+    """Under the payload, the robust controllers adapt rho after the disturbance; IAPC has none.
+
+    Measured on this span (library engine, 4.7-5.3 s): rho ends near 21 N m in the uncertain
+    scenario and near 7 N m in the nominal one (``riapc run``: 20.95 vs 7.37 at 5.3 s).
+    """
     out, doc = lib_run
     for c in ("lq_robust", "riapc"):
         d = _csv(out / f"uncertain_{c}.csv")
         t, rho = d["time"], d["rho"]
-        after = t >= 4.81
-        assert rho[-1] > 10.0 and rho[-1] > 5 * max(rho[after][0], 1e-3)
-        assert np.all(np.diff(rho[after]) >= -1e-9)  # grows while the error persists
+        assert rho[t < 4.8].max() < 0.01  # before the disturbance
+        assert rho[-1] > 10.0
+        nominal = _csv(out / f"nominal_{c}.csv")["rho"]
+        assert rho[-1] > 2.0 * nominal[-1]  # it grows further with the model error
         assert _run(doc, "uncertain", c)["rho_max"] == pytest.approx(rho.max(), rel=1e-6)
     assert _run(doc, "uncertain", "iapc")["rho_max"] == 0.0
 
 
-def test_rho_larger_under_the_payload_over_the_whole_run(tmp_path: Path) -> None:
-    """Over the whole scenario (both disturbances) RIAPC's rho ends higher with the model error.
+def test_payload_alone_leaves_rho_near_zero(tmp_path: Path) -> None:
+    """A finding, kept as a test: the payload alone (no disturbance) does not make rho grow.
 
-    (On the short span alone it does not: the payload by itself leaves rho ~0 before 4.8 s, and
-    right after the first jump rho rises about as fast in both scenarios.)  ~16 s of wall time.
+    The surface z = D^T Q xi with the paper's Q = diag(0, I) sees velocity errors only, and the
+    payload's error is mostly a static position offset (docs/reproduction.md).
     """
-    scs = runner.load_scenarios(["nominal", "uncertain"])
-    doc = runner.run_scenarios(scs, ["riapc"], tmp_path, engine="library", progress=False, figures=False)
-    nom, unc = _run(doc, "nominal", "riapc"), _run(doc, "uncertain", "riapc")
-    assert not nom["diverged"] and not unc["diverged"]
-    assert unc["rho_max"] > 1.2 * nom["rho_max"]
+    unc = scenario.load("uncertain").with_span(2.0, 4.7)
+    doc = runner.run_scenarios([unc], ["riapc"], tmp_path, engine="library", progress=False, figures=False)
+    r = _run(doc, "uncertain", "riapc")
+    assert r["rho_max"] < 0.01
+    assert max(r["max_abs_error_rad"]) > 0.01  # while the static error is there
 
 
 # ------------------------------------------------------------------------------------------ CLI, divergence
@@ -215,8 +220,8 @@ def test_fmu_parameters_mapping_and_refusals() -> None:
     assert cp["horizon"] == 10 and cp["tau_max"] == [75.0, 36.0, 11.0, 8.0, 8.0, 8.0]
     k = nom.reference.index(T0)
     assert np.allclose(pp["q_start"], nom.reference.q[k]) and np.allclose(pp["qd_start"], nom.reference.qd[k])
-    assert pp["dist_kind"] == "position_jump" and pp["dist1_time"] == 4.8 and pp["dist2_time"] == 16.0
-    assert pp["dist1_size"] == [0.0, 0.2, 0.2, 0.0, 0.0, 0.0]
+    assert pp["dist_kind"] == "sensor_offset" and pp["dist1_time"] == 4.8 and pp["dist2_time"] == 16.0
+    assert pp["dist1_size"] == [0.0, 0.2, 0.2, 0.0, 0.0, 0.0] and pp["dist_duration"] == 0.5
     import dataclasses
 
     from riapc import plant as pl
