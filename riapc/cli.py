@@ -80,7 +80,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     verify.write(result, Path(args.out))
     print(verify.format_table(result))
     print(f"wrote {Path(args.out) / 'verify.json'}")
-    return 0
+    return 0 if result.passed else 1
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
