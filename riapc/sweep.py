@@ -287,7 +287,7 @@ def from_dict(doc: Mapping[str, Any], label: str = "<sweep>", path: Path | None 
         t_start=span["t_start"], t_stop=span["t_stop"], distributions=dists, path=path,
     )
     try:
-        base = _base_scenario(spec)
+        base = _base_scenario(spec, f"{label}: ")
     except SweepError:
         raise
     except ValueError as exc:
@@ -298,7 +298,7 @@ def from_dict(doc: Mapping[str, Any], label: str = "<sweep>", path: Path | None 
 
 
 # ============================================================================ samples
-def _scenario_from_text(text: str, label: str, t_start: float | None, t_stop: float | None) -> Any:
+def _scenario_from_text(text: str, label: str, t_start: float | None, t_stop: float | None, where: str = "") -> Any:
     from . import scenario as scen
 
     try:
@@ -310,12 +310,12 @@ def _scenario_from_text(text: str, label: str, t_start: float | None, t_stop: fl
         try:
             sc = sc.with_span(t_start, t_stop)
         except ValueError as exc:
-            raise SweepError(f"[sweep] t_start/t_stop: {exc}") from None
+            raise SweepError(f"{where}[sweep] t_start/t_stop: {exc}") from None
     return sc
 
 
-def _base_scenario(spec: SweepSpec) -> Any:
-    return _scenario_from_text(spec.scenario_text, spec.scenario_label, spec.t_start, spec.t_stop)
+def _base_scenario(spec: SweepSpec, where: str = "") -> Any:
+    return _scenario_from_text(spec.scenario_text, spec.scenario_label, spec.t_start, spec.t_stop, where)
 
 
 def sample_parameters(spec: SweepSpec, index: int, base: Any = None) -> dict[str, Any]:
