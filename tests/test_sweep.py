@@ -214,3 +214,31 @@ def test_shipped_sweep_file_loads():
     assert spec.samples >= 10 and set(spec.distributions) == set(sweep.KEYS)
     p = sweep.sample_parameters(spec, 0)
     assert 0.0 <= p["payload_mass"] <= 1.0 and len(p["disturbance_scale"]) == 2
+
+
+def test_fmu_engine_matches_library_and_reuses_instances(tmp_path, client, controller_fmu, plant_fmu):
+    """--engine fmu: one CoSimulation per worker thread, reset between samples; same numbers as the library."""
+    doc = _doc(sweep__samples=2, sweep__controllers=["lq_robust"],
+               distributions__mass_scale={"kind": "normal", "mean": 1.05, "std": 0.03, "per_link": False},
+               distributions__initial_offset={"kind": "normal", "mean": 0.0, "std": 0.002})
+    spec = sweep.from_dict(doc, "t")
+    fmus = (controller_fmu, plant_fmu)
+    sweep.run_sweep(spec, tmp_path / "fmu", client=client, engine="fmu", fmus=fmus, figures=False)
+    sweep.run_sweep(spec, tmp_path / "lib", client=client, engine="library", figures=False)
+    a = sweep.read_results(tmp_path / "fmu" / "results.sqlite")
+    b = sweep.read_results(tmp_path / "lib" / "results.sqlite")
+    assert [r["status"] for r in a] == ["ok", "ok"]
+    for ra, rb in zip(a, b):
+        assert ra["max_error_rad"] == pytest.approx(rb["max_error_rad"], rel=1e-9, abs=1e-12)
+        assert ra["saturated_steps"] == rb["saturated_steps"]
+    # In this process: two samples, one pair of FMU instances.
+    base = {"controller": "lq_robust", "engine": "fmu", "scenario_text": spec.scenario_text,
+            "scenario_label": spec.scenario_label, "scenario_hash": "fmu-test", "t_start": spec.t_start,
+            "t_stop": spec.t_stop, "fmus": (str(controller_fmu), str(plant_fmu))}
+    for i in range(2):
+        assert sweep.run_task({**base, "sample": i, "params": sweep.sample_parameters(spec, i)})["status"] == "ok"
+    assert sum(1 for k in sweep._cache() if k[0] == "fmu") == 1
+    # Per-link scales cannot go through the plant FMU: refused before anything runs.
+    with pytest.raises(sweep.SweepError, match=r"\[distributions\] mass_scale"):
+        sweep.run_sweep(sweep.from_dict(_doc(), "t"), tmp_path / "x", client=client, engine="fmu", fmus=fmus)
+    assert not (tmp_path / "x").exists()
