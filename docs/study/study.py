@@ -1,6 +1,10 @@
-"""Reproduction study driver: disturbance models x controllers x scenarios (library engine)."""
+"""Reproduction study driver: disturbance models x controllers x scenarios (library engine).
+
+Usage: python docs/study/study.py SPEC_JSON OUT_JSON   (the commands are in docs/study/README.md)
+"""
 import numpy as np, sys, json, dataclasses, itertools, multiprocessing as mp
-sys.path.insert(0, '/work/main')
+from pathlib import Path
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 from riapc import scenario, plant as pl, metrics, robots
 from riapc.controllers import make_controller
 from riapc.simulate import simulate, DivergenceError
@@ -14,6 +18,8 @@ DISTS = {
     'velocity_kick_1':  dict(kind='velocity_kick', size=1.0 * J, duration=0.0),
     'torque_pulse_big':   dict(kind='torque_pulse', size=np.array([0, 60, 20, 0, 0, 0.0]), duration=0.1),
     'position_jump_01':  dict(kind='position_jump', size=0.1 * J, duration=0.0),
+    'sensor_offset_035':  dict(kind='sensor_offset', size=0.35 * J, duration=0.5),
+    'position_jump_05':  dict(kind='position_jump', size=0.5 * J, duration=0.0),
     'torque_pulse_mid':   dict(kind='torque_pulse', size=np.array([0, 40, 15, 0, 0, 0.0]), duration=0.1),
 }
 def one(args):
