@@ -784,6 +784,8 @@ def run_sweep(
     spec = sweep if isinstance(sweep, SweepSpec) else load_sweep(sweep)
     if engine not in ("library", "fmu"):
         raise SweepError(f"--engine: expected 'library' or 'fmu', got {engine!r}")
+    if client is None and not scheduler and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise SweepError(f"--workers: expected an integer >= 1, got {workers!r}")
     base = _base_scenario(spec)
     controllers = list(spec.controllers)
     n, m = base.controller_model.nv, len(base.disturbances)

@@ -242,3 +242,9 @@ def test_fmu_engine_matches_library_and_reuses_instances(tmp_path, client, contr
     with pytest.raises(sweep.SweepError, match=r"\[distributions\] mass_scale"):
         sweep.run_sweep(sweep.from_dict(_doc(), "t"), tmp_path / "x", client=client, engine="fmu", fmus=fmus)
     assert not (tmp_path / "x").exists()
+
+
+def test_bad_workers_refused_before_anything(tmp_path):
+    with pytest.raises(sweep.SweepError, match="--workers"):
+        sweep.run_sweep(sweep.from_dict(_doc(), "t"), tmp_path / "o", workers=0)
+    assert not (tmp_path / "o").exists()
