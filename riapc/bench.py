@@ -75,6 +75,7 @@ def run_bench(
     controllers: tuple[str, ...] = CONTROLLER_NAMES,
     progress: Callable[[str], None] | None = None,
     cosim: bool = True,
+    sweep: bool = True,
 ) -> dict[str, Any]:
     """Measure the per-step cost; returns the ``bench.json`` document.
 
@@ -90,6 +91,8 @@ def run_bench(
         Called with a short status line.
     cosim : bool
         Add the "cosim" rows (wall seconds per simulated second, library and FMU).
+    sweep : bool
+        Add the "sweep" rows (Monte Carlo throughput in tasks per minute, 1 and 2 Dask workers).
     """
     say = progress or (lambda s: None)
     t0, t1 = (4.75, 5.05) if quick else (4.7, 6.2)
@@ -135,6 +138,14 @@ def run_bench(
                                       "disturbance": "position_jump 0.2 rad on joints 2, 3 at 4.8 s"},
                            "results": results}
     doc["goals"] = _goals(results)
+    if sweep:
+        try:
+            from . import sweep as sweep_mod
+
+            say("sweep throughput (Dask, 1 and 2 workers)")
+            doc["sweep"] = sweep_mod.bench_sweep(workers=(1, 2), tasks=8 if quick else 24)
+        except (ImportError, AttributeError) as exc:
+            doc["sweep"] = {"skipped": f"{type(exc).__name__}: {exc}"}
     if cosim:
         try:
             from . import cosim as cosim_mod  # fmpy lives there only
@@ -210,6 +221,7 @@ def format_bench(doc: dict[str, Any]) -> str:
                      f"{r['p99_us']:>9.1f} {r['max_us']:>9.1f} {r['gain_rel_err_max']:>9.1e}")
     for k, v in doc.get("goals", {}).items():
         lines.append(f"  {k}: {v}")
-    if "cosim" in doc:
-        lines.append(f"  cosim: {doc['cosim']}")
+    for key in ("cosim", "sweep"):
+        if key in doc:
+            lines.append(f"  {key}: {json.dumps(doc[key], default=str)}")
     return "\n".join(lines)

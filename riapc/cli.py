@@ -57,7 +57,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
     horizons = tuple(args.horizon) if args.horizon else ((5, 10, 20) if args.quick else bench.HORIZONS)
     doc = bench.run_bench(quick=args.quick, horizons=horizons, progress=_progress_printer(args.quiet),
-                          cosim=not args.no_cosim)
+                          cosim=not args.no_cosim, sweep=not args.no_sweep)
     json_path, png = bench.write_bench(doc, Path(args.out))
     print(bench.format_bench(doc))
     print(f"wrote {json_path} and {png}")
@@ -119,6 +119,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--quick", action="store_true", help="fewer steps and horizons 5, 10, 20")
     s.add_argument("--horizon", type=int, action="append", help="horizon to measure (repeatable)")
     s.add_argument("--no-cosim", action="store_true", help="skip the co-simulation overhead rows")
+    s.add_argument("--no-sweep", action="store_true", help="skip the Dask sweep throughput rows")
     s.add_argument("--out", default="results", help="output folder (default ./results)")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=_cmd_bench)
@@ -135,6 +136,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
     s.add_argument("--engine", choices=("library", "fmu"), default="library")
     s.add_argument("--out", default="results/sweep")
+    s.add_argument("--retry-errors", action="store_true", help="recompute rows that ended in an error (resume skips them by default)")
     s.set_defaults(func=_cmd_sweep)
     return p
 

@@ -952,7 +952,8 @@ def main(args: argparse.Namespace) -> int:
     """
     spec = load_sweep(args.file)
     summary = run_sweep(spec, Path(args.out), workers=int(getattr(args, "workers", 2)),
-                        scheduler=getattr(args, "scheduler", None), engine=getattr(args, "engine", "library"))
+                        scheduler=getattr(args, "scheduler", None), engine=getattr(args, "engine", "library"),
+                        retry_errors=bool(getattr(args, "retry_errors", False)))
     out = Path(args.out)
     print(f"sweep {spec.name}: {summary['tasks_done']}/{summary['tasks_total']} tasks, {summary['tasks_failed']} failed")
     for c, s in summary["per_controller"].items():
