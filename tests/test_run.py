@@ -267,3 +267,15 @@ def test_fmu_engine_matches_library(controller_fmu: Path, plant_fmu: Path, lib_r
             runner.run_scenarios(uncertain, None, tmp_path / "u", engine="fmu", progress=False,
                                  fmus=(controller_fmu, plant_fmu))
         assert not (tmp_path / "u").exists()
+
+
+def test_ordering_of_the_maximum_errors(lib_run: tuple[Path, dict]) -> None:
+    """The measured ordering on joints 2 and 3 (docs/reproduction.md, claims 4-6):
+    riapc <= lq_robust < iapc in both scenarios, i.e. RIAPC beats IAPC (the paper's claims 5-6) and
+    IAPC does *not* beat LQ+robust (claim 4 does not reproduce)."""
+    _, doc = lib_run
+    for sc in ("nominal", "uncertain"):
+        m = {c: np.array(_run(doc, sc, c)["max_abs_error_rad"])[[1, 2]] for c in CONTROLLERS}
+        assert np.all(m["riapc"] < m["iapc"]), (sc, m)
+        assert np.all(m["lq_robust"] < m["iapc"]), (sc, m)
+        assert np.all(m["riapc"] <= m["lq_robust"] * 1.05), (sc, m)
