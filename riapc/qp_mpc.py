@@ -125,7 +125,7 @@ class QPMPCController:
             setattr(self, attr, solver)
         else:
             solver.update(q=f, l=lo, u=hi, Px=Pu.data, Ax=Ac.data)
-        res = solver.solve()
+        res = solver.solve(raise_error=False)
         ok = res.info.status_val in (1, 2)  # solved, solved inaccurate
         return np.asarray(res.x), ok
 
