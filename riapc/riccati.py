@@ -83,15 +83,16 @@ def lyapunov_doubling(
     """
     P = S.copy()
     F = Phi.copy()
-    for i in range(1, max_iter + 1):
-        P += F.mT @ P @ F
-        F = F @ F
-        if i >= min_iter:
-            size = np.abs(F).sum(axis=-1).max()
-            if size * size < tol:
-                return P, i
-            if not np.isfinite(size) or size > 1e150:
-                break
+    with np.errstate(over="ignore", invalid="ignore"):  # a diverging series is reported below
+        for i in range(1, max_iter + 1):
+            P += F.mT @ P @ F
+            F = F @ F
+            if i >= min_iter:
+                size = np.abs(F).sum(axis=-1).max()
+                if size * size < tol:
+                    return P, i
+                if not np.isfinite(size) or size > 1e150:
+                    break
     raise RiccatiError("closed loop Phi = A - B K is not Schur stable: the Lyapunov series diverges")
 
 

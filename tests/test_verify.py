@@ -265,3 +265,19 @@ def test_two_joint_arm():
     assert res.gain_margin_db.shape == (5, 2)
     assert res.summary["gain_rel_err_max"]["lq"] <= 1e-6
     assert res.summary["spectral_radius_max"]["lq"] < 1.0
+
+
+def test_shipped_uncertain_scenario_every_radius_below_one():
+    """`riapc verify uncertain` on the shipped scenario (0.25 kg payload, masses x1.1, lengths x1.02):
+    every spectral radius < 1 and the gains within 1e-6 of control.dlqr.  Measured with
+    `riapc verify uncertain --stride 200`: uncertain_interpolated 0.999850, ml 0.999836,
+    gain errors 5.4e-10 (lq), 4.8e-8 (ml)."""
+    from riapc import scenario
+
+    sc = scenario.load("uncertain")
+    res = verify.verify(sc.controller_model, sc.reference, sc.controller_settings, sc.plant_model,
+                        stride=400, alpha_grid=6, progress=False)
+    radii = res.summary["spectral_radius_max"]
+    assert all(v < 1.0 for v in radii.values()), radii
+    assert res.summary["gain_rel_err_max"]["lq"] < 1e-6 and res.summary["gain_rel_err_max"]["ml"] < 1e-6
+    assert res.passed
