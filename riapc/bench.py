@@ -69,6 +69,30 @@ def _gain_error(ctrl: Any, settings: ControllerSettings) -> float:
     return worst
 
 
+def _scipy_dare_us(calls: int = 40) -> dict[str, float]:
+    """Median cost of one ``scipy.linalg.solve_discrete_are`` call on the controller's problems [us]
+    (the reason for the warm Newton step: two of them per 1 ms step)."""
+    from .linearize import Linearizer
+
+    model = robots.puma560()
+    ref = trajectory.default_reference()
+    s = ControllerSettings()
+    lin = Linearizer(model, s.sample_time)
+    A, B = np.zeros((12, 12)), np.zeros((12, 6))
+    V, W = np.diag(s.state_weight), np.diag(s.input_weight)
+    out = {}
+    for name, (Q, R) in {"lq": (V, W), "ml": (s.ml_state_factor * V, s.ml_input_factor * W)}.items():
+        times = []
+        for i in range(calls):
+            k = (i * 523) % len(ref.q)
+            lin.discrete(ref.q[k], ref.qd[k], ref.tau[k], A, B)
+            tic = time.perf_counter()
+            scipy.linalg.solve_discrete_are(A, B, Q, R)
+            times.append(time.perf_counter() - tic)
+        out[f"{name}_median_us"] = float(np.median(times) * 1e6)
+    return out
+
+
 def run_bench(
     quick: bool = False,
     horizons: tuple[int, ...] = HORIZONS,
@@ -138,6 +162,7 @@ def run_bench(
                                       "disturbance": "position_jump 0.2 rad on joints 2, 3 at 4.8 s"},
                            "results": results}
     doc["goals"] = _goals(results)
+    doc["scipy_dare_us"] = _scipy_dare_us()
     if sweep:
         try:
             from . import sweep as sweep_mod
@@ -221,7 +246,7 @@ def format_bench(doc: dict[str, Any]) -> str:
                      f"{r['p99_us']:>9.1f} {r['max_us']:>9.1f} {r['gain_rel_err_max']:>9.1e}")
     for k, v in doc.get("goals", {}).items():
         lines.append(f"  {k}: {v}")
-    for key in ("cosim", "sweep"):
+    for key in ("scipy_dare_us", "cosim", "sweep"):
         if key in doc:
             lines.append(f"  {key}: {json.dumps(doc[key], default=str)}")
     return "\n".join(lines)

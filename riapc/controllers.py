@@ -27,6 +27,7 @@ One step, the path a reader can follow:
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from typing import Any, NamedTuple, Protocol
 
@@ -264,6 +265,19 @@ class Controller:
             raise ControllerInputError(f"{name}: non-finite value {arr.tolist()}")
         return arr
 
+    def _sample(self, t: Any) -> int:
+        """The reference sample of time ``t``; outside the reference is an error, never a clip."""
+        ref = self.reference
+        try:
+            t = float(t)
+        except (TypeError, ValueError):
+            raise ControllerInputError(f"t: expected a time in seconds, got {t!r}") from None
+        t0 = float(ref.t[0]) if hasattr(ref, "t") else 0.0
+        t1 = t0 + (len(ref.q) - 1) * ref.h
+        if not (math.isfinite(t) and t0 - 0.5 * ref.h <= t <= t1 + 0.5 * ref.h):
+            raise ControllerInputError(f"t: {t!r} s is outside the reference [{t0:g}, {t1:g}] s")
+        return ref.index(t)
+
     def step(
         self, t: float, q: np.ndarray, qd: np.ndarray, ref: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
     ) -> tuple[np.ndarray, StepInfo]:
@@ -294,7 +308,7 @@ class Controller:
         if ref is None:
             if self.reference is None:
                 raise ControllerInputError("ref: this controller has no built-in reference; pass ref=(q, qd, qdd)")
-            k = self.reference.index(t)
+            k = self._sample(t)
             q_n, v_n = self.reference.q[k], self.reference.qd[k]
             tau_n = self.reference.tau[k]
             if s.lookahead:

@@ -154,7 +154,7 @@ class QPMPCController:
         qd = lq._check(qd, "qd", (n,))
         if ref is not None:
             raise ControllerInputError("ref: the qp_mpc baseline supports only the built-in reference")
-        k = self.reference.index(t)
+        k = lq._sample(t)
         q_n, v_n, tau_n = self.reference.q[k], self.reference.qd[k], self.reference.tau[k]
         tau_f = self.reference.tau[k:k + N]
         if tau_f.shape[0] < N:

@@ -9,8 +9,8 @@ so both have the same optimal gain: the DARE with :math:`Q = V`, :math:`R = W`.
     P = A^T P A - A^T P B (W + B^T P B)^{-1} B^T P A + V, \qquad
     K = (W + B^T P B)^{-1} B^T P A, \qquad u = -K x.
 
-Why a hand-written Newton step: scipy's ``solve_discrete_are`` costs ~1-7 ms for n = 12 (measured:
-``riapc bench``), and the controller needs two DAREs every 1 ms.  The DARE solution moves slowly along a
+Why a hand-written Newton step: scipy's ``solve_discrete_are`` costs about 0.9 ms (LQ) and 1.3 ms (ML)
+for n = 12 (measured: ``riapc bench``, key ``scipy_dare_us``), and the controller needs two DAREs every 1 ms.  The DARE solution moves slowly along a
 trajectory, so one Newton-Kleinman step (Hewer 1971) from the previous solution is accurate to
 second order in the change; its Lyapunov equation is solved by the doubling (Smith) iteration, which
 batches both problems (LQ and ML) into stacked ``(2, n, n)`` matrix products.  A residual guard falls

@@ -274,6 +274,8 @@ def from_dict(doc: dict[str, Any], label: str = "<scenario>", path: Path | None 
                 time=_get(row, "time", float, None, w), kind=_get(row, "kind", str, None, w),
                 size=_vector(row, "size", None, w, n), duration=_get(row, "duration", float, 0.0, w),
             ))
+        except ScenarioError:
+            raise
         except (ValueError, TypeError) as exc:
             raise ScenarioError(f"{w} {exc}") from None
         if row.get("time") is None or row.get("kind") is None or row.get("size") is None:

@@ -132,8 +132,14 @@ class ControllerSettings:
         for name in ("lookahead", "robust_in_constraints"):
             if not isinstance(getattr(self, name), bool):
                 raise SettingsError(f"{name}: must be true or false, got {getattr(self, name)!r}")
+        per_joint = {k: len(getattr(self, k)) for k in ("tau_max", "dq_max", "input_weight", "adapt_input_weight")}
+        if len(set(per_joint.values())) > 1:
+            raise SettingsError("tau_max/dq_max/input_weight/adapt_input_weight: every per-joint field needs one "
+                                f"value per joint, got {per_joint}")
         n = len(self.tau_max)
         self._check_sizes(n)
+        if max(self.state_weight) <= 0:
+            raise SettingsError("state_weight: V = 0 gives no LQ problem; at least one weight must be > 0")
         for name in ("state_weight", "robust_weight", "adapt_state_weight"):
             if min(getattr(self, name)) < 0:
                 raise SettingsError(f"{name}: weights must be >= 0")

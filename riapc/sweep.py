@@ -712,7 +712,10 @@ def _client(workers: int, scheduler: str | None, processes: bool) -> tuple[Any, 
     from distributed import Client, LocalCluster
 
     if scheduler:
-        return Client(scheduler), None
+        try:
+            return Client(scheduler, timeout=10), None
+        except (OSError, TimeoutError) as exc:
+            raise SweepError(f"--scheduler: cannot reach the Dask scheduler at {scheduler!r}: {exc}") from None
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise SweepError(f"--workers: expected an integer >= 1, got {workers!r}")
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=processes, dashboard_address=None)

@@ -39,9 +39,9 @@ def test_tracks_nominal_reference(model, ref, name):
     c = make_controller(name, model, ref)
     tr = simulate(c, _plant(model, ref, 1.5), ref, 1.5, 3.0)
     err = np.abs(tr.error).max()
-    # Measured (this test's run): 1.0e-4 rad on joint 2 over 0..6 s for every controller
-    # (`python /tmp/run.py` equivalent: simulate(...) on 0..6 s).  Bound: 5e-4 rad.
-    assert err < 5e-4
+    # Measured (this very run, 1.5-3.0 s): 5.8e-6 rad for every controller (the RK4 plant is the
+    # controller's own model; the error is the Euler linearisation's).  Over 0-6 s: 1.0e-4 rad.
+    assert err < 2e-5
     assert not tr.saturated.any()
     assert tr.feasible.all()
 
@@ -129,11 +129,10 @@ def test_rho_gradient_matches_finite_difference(model, ref):
     x_prev = np.concatenate([q - qn, qd - vn])
     sens = c.state.dtau_drho_prev
     qad, rad = np.array(s.adapt_state_weight), np.array(s.adapt_input_weight)
-    x_next_nom = np.concatenate([ref.q[ref.index(5.001)] - qn, ref.qd[ref.index(5.001)] - vn])
 
     def J(rho):
         tau_fb = info.tau_feedback + rho * sens
-        x_k = A @ x_prev + B @ tau_fb - x_next_nom + x_next_nom  # deviation model (7)
+        x_k = A @ x_prev + B @ tau_fb  # deviation model (7)
         return robust.adaptation_cost(-x_k, tau_fb, qad, rad)
 
     rho0 = info.rho
@@ -160,6 +159,27 @@ def test_discrete_sensitivity_is_the_plants_one_step_sensitivity(model, ref):
     pred = c.state.dxi_drho_prev
     assert np.linalg.norm(fd[6:] - pred[6:]) < 1e-3 * np.linalg.norm(fd[6:])
     assert np.abs(fd[:6] - c.state.dxi_drho_prev[:6]).max() < ref.h * np.abs(fd).max()
+
+
+def test_default_rho_update_formula(model, ref):
+    """The shipped default (per_second): rho_k = max(0, rho - gamma (xi_k' Q_ad (-B s / h) + tau~' R_ad s))."""
+    s = ControllerSettings(rho_start=3.0)
+    c = Controller("riapc", model, ref, s)
+    k = ref.index(5.0)
+    rng = np.random.default_rng(5)
+    q, qd = ref.q[k] + 0.01 * rng.normal(size=6), ref.qd[k] + 0.5 * rng.normal(size=6)
+    _, info1 = c.step(5.0, q, qd)
+    A, B = c.model_matrices
+    z = qd - ref.qd[k]
+    sens = -z / max(np.linalg.norm(z), s.epsilon)  # z = D^T Q xi = -(qd - qd_N)
+    tau_fb = info1.tau_feedback + info1.tau_robust
+    k2 = ref.index(5.001)
+    q2, qd2 = q + 1e-3 * qd, qd + 1e-3  # any next measurement
+    xi2 = -np.concatenate([q2 - ref.q[k2], qd2 - ref.qd[k2]])
+    grad = xi2 @ (np.array(s.adapt_state_weight) * (-(B @ sens) / s.sample_time)) + tau_fb @ (np.array(s.adapt_input_weight) * sens)
+    _, info2 = c.step(5.001, q2, qd2)
+    assert info2.rho == pytest.approx(max(0.0, 3.0 - s.gamma * grad), rel=1e-12)
+    assert info2.rho != pytest.approx(3.0, rel=1e-3)  # the update did something
 
 
 def test_per_second_reading_is_discrete_over_h(model, ref):

@@ -39,7 +39,8 @@ def test_respects_torque_bounds_after_a_jump(setup, solver):
     tr = simulate(make_controller("qp_mpc", model, ref, s), p, ref, 4.75, 5.1)
     assert tr.saturated.sum() == 0
     assert np.all(np.abs(tr.tau) <= np.array(robots.PUMA560_TAU_MAX) * (1 + 1e-9))
-    assert np.abs(tr.error[-1]).max() < 0.2  # recovering
+    # Recovering: measured 0.1535 rad at 5.1 s for both solvers (the paper's relaxed weights are slow).
+    assert np.abs(tr.error[-1]).max() < 0.8 * 0.2
 
 
 def test_solvers_agree(setup):

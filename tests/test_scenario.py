@@ -88,7 +88,7 @@ def test_malformed_file_names_the_key(tmp_path: Path, old: str, new: str, needle
         scenario.load(path)
     msg = str(info.value)
     assert needle in msg
-    assert "bad.toml" in msg
+    assert msg.count("bad.toml") == 1  # named once, at the start
     assert "\n" not in msg.strip()
     assert isinstance(info.value, ValueError)
 
