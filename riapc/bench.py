@@ -21,6 +21,7 @@ import numpy as np
 import scipy.linalg
 
 from . import plant as pl
+from .atomic import atomic_file, write_atomic
 from . import robots, trajectory
 from .controllers import make_controller
 from .settings import ControllerSettings
@@ -208,10 +209,7 @@ def write_bench(doc: dict[str, Any], out_dir: Path) -> tuple[Path, Path]:
     """Write ``bench.json`` (atomically) and ``bench.png`` (cost against horizon)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / "bench.json"
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(doc, indent=2))
-    os.replace(tmp, path)
+    path = write_atomic(out_dir / "bench.json", json.dumps(doc, indent=2))
     import matplotlib
 
     matplotlib.use("Agg")
@@ -233,7 +231,8 @@ def write_bench(doc: dict[str, Any], out_dir: Path) -> tuple[Path, Path]:
     ax.legend(fontsize=8)
     fig.tight_layout()
     png = out_dir / "bench.png"
-    fig.savefig(png, dpi=110)
+    with atomic_file(png) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
     return path, png
 

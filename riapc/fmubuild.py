@@ -32,6 +32,7 @@ from xml.dom import minidom
 from xml.etree import ElementTree as ET
 
 import riapc
+from riapc.atomic import atomic_file
 
 __all__ = [
     "FmuBuildError",
@@ -234,19 +235,13 @@ def complete_model_description(
 
 def _rewrite_member(fmu: Path, member: str, data: bytes) -> None:
     """Replace one member of the zip ``fmu`` atomically (temp zip in the same folder + os.replace)."""
-    fd, tmp = tempfile.mkstemp(suffix=".fmu.tmp", dir=str(fmu.parent))
-    os.close(fd)
-    try:
+    with atomic_file(fmu) as tmp:
         with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zout:
             for item in zin.infolist():
                 if item.filename == member:
                     continue
                 zout.writestr(item, zin.read(item.filename))
             zout.writestr(member, data)
-        os.replace(tmp, fmu)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _pythonpath_env() -> dict[str, str]:
@@ -406,19 +401,11 @@ def build_ssp(plant_fmu: Path, controller_fmu: Path, out: Path, stop_time: float
             )  # fmt: skip
     ET.SubElement(root, f"{{{ssd_ns}}}DefaultExperiment", startTime="0.0", stopTime=repr(float(stop_time)))
     xml = minidom.parseString(ET.tostring(root, encoding="unicode")).toprettyxml(indent="  ", encoding="UTF-8")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".ssp.tmp", dir=str(out.parent))
-    os.close(fd)
-    try:
+    with atomic_file(out) as tmp:
         with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as z:
             z.writestr("SystemStructure.ssd", xml)
             for path in fmus.values():
                 z.write(path, f"resources/{path.name}")
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return out
 
 

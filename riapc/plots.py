@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 import pinocchio as pin
+
+from .atomic import atomic_file, write_atomic
 
 if TYPE_CHECKING:  # pragma: no cover
     from riapc.scenario import Scenario
@@ -125,26 +125,13 @@ def plot_reference(reference: "Reference", model: pin.Model, path: str | Path, f
     return path
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
 def _save(fig: Any, path: Path) -> Path:
     """Save ``fig`` as PNG through a temporary file + ``os.replace`` (never a half-written file)."""
     plt = _pyplot()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png", dir=path.parent)
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=100)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        with atomic_file(path) as tmp:
+            fig.savefig(tmp, dpi=100, format="png")
     finally:
         plt.close(fig)
     return path
@@ -330,13 +317,7 @@ def plot_rho(traces: Mapping[str, "Trace"], path: str | Path, title: str = "",
 
 
 def _copy(src: Path, dst: Path) -> Path:
-    data = src.read_bytes()
-    fd, tmp = tempfile.mkstemp(prefix=f".{dst.stem}.", suffix=".png", dir=dst.parent)
-    with os.fdopen(fd, "wb") as f:
-        f.write(data)
-    os.chmod(tmp, 0o666 & ~_umask())
-    os.replace(tmp, dst)
-    return dst
+    return write_atomic(dst, src.read_bytes())
 
 
 def run_figures(scenarios: Sequence["Scenario"], traces: Mapping[tuple[str, str], "Trace"], out: str | Path) -> list[Path]:

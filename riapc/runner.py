@@ -25,9 +25,7 @@ import dataclasses
 import io
 import json
 import math
-import os
 import sys
-import tempfile
 import time
 import xml.etree.ElementTree as ET
 import zipfile
@@ -36,6 +34,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from .atomic import write_atomic
 from . import scenario as scen
 from .settings import CONTROLLERS, ControllerSettings
 from .simulate import DivergenceError, Trace
@@ -81,45 +80,6 @@ class FmuScenarioError(RunnerError):
 
 
 # ============================================================================ files
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def write_atomic(path: str | Path, data: str | bytes) -> Path:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and :func:`os.replace`.
-
-    A reader sees either the old file or the complete new one, never a half-written file.
-
-    Parameters
-    ----------
-    path : str or Path
-        Destination (its parent is created).
-    data : str or bytes
-        Text (UTF-8) or bytes.
-
-    Returns
-    -------
-    Path
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    raw = data.encode("utf-8") if isinstance(data, str) else data
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(raw)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
 def trace_columns(n: int) -> list[str]:
     """CSV header of :func:`trace_table` for ``n`` joints."""
     cols = ["time"]

@@ -229,7 +229,6 @@ def from_dict(doc: Mapping[str, Any], label: str = "<sweep>", path: Path | None 
     The base scenario is loaded once here, so that a bad scenario, span or controller name fails
     before anything runs.
     """
-    from . import scenario as scen
     from .settings import CONTROLLERS
 
     for key in doc:
@@ -657,7 +656,7 @@ def _figures(rows: Sequence[Mapping[str, Any]], controllers: Sequence[str], out:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .runner import write_atomic
+    from .atomic import write_atomic
 
     runs = [r for r in rows if r.get("max_error_rad") is not None]
     paths = []
@@ -696,7 +695,8 @@ def _figures(rows: Sequence[Mapping[str, Any]], controllers: Sequence[str], out:
 
 def _write_outputs(db_path: Path, spec: SweepSpec, cols: Sequence[str], controllers: Sequence[str], out: Path,
                    figures: bool) -> dict[str, Any]:
-    from .runner import _json_safe, write_atomic
+    from .atomic import write_atomic
+    from .runner import _json_safe
 
     rows = read_results(db_path)
     summary = summarize(rows, spec.samples, controllers)

@@ -63,7 +63,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 import time
 import warnings
 from collections.abc import Callable
@@ -74,6 +73,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import riccati
+from .atomic import atomic_file
 from .linearize import Linearizer
 from .settings import ControllerSettings
 
@@ -543,17 +543,9 @@ def _json_safe(value: Any) -> Any:
 
 
 def _atomic_write(path: Path, write_fn: Callable[[Any], None], binary: bool) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb" if binary else "w") as f:
+    with atomic_file(path) as tmp:
+        with open(tmp, "wb" if binary else "w") as f:
             write_fn(f)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
 
 
 def write(result: VerifyResult, out_dir: str | os.PathLike[str]) -> dict[str, Path]:

@@ -8,7 +8,6 @@ module's tests.
 from __future__ import annotations
 
 import json
-import sqlite3
 from pathlib import Path
 
 import numpy as np
