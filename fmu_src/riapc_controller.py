@@ -93,25 +93,6 @@ def _model():
     return _BASE_MODEL
 
 
-def _encode(obj: Any) -> Any:
-    """JSON view of a ControllerState dict: arrays keep dtype and shape, floats round-trip by repr."""
-    if isinstance(obj, np.ndarray):
-        return {"__ndarray__": obj.ravel().tolist(), "dtype": str(obj.dtype), "shape": list(obj.shape)}
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        return float(obj)
-    return obj
-
-
-def _decode(obj: Any) -> Any:
-    if isinstance(obj, dict) and "__ndarray__" in obj:
-        return np.array(obj["__ndarray__"], dtype=obj["dtype"]).reshape(obj["shape"])
-    return obj
-
-
 class RIAPCController(Fmi2Slave):
     """The paper's perturbation controllers for the PUMA-560 (co-simulation slave)."""
 
@@ -328,10 +309,10 @@ class RIAPCController(Fmi2Slave):
         values = {}
         for v in self.vars.values():
             x = v.getter()
-            values[v.name] = x if isinstance(x, str) else _encode(x)
+            values[v.name] = x if isinstance(x, str) else (bool(x) if isinstance(x, (bool, np.bool_)) else (int(x) if isinstance(x, (int, np.integer)) else float(x)))
         return {
             "values": values,
-            "controller_state": None if self._ctrl is None else {k: _encode(x) for k, x in self._ctrl.state.to_dict().items()},
+            "controller_state": None if self._ctrl is None else self._ctrl.state.to_jsonable(),
             "init_error": self._init_error,
             "start_time": self._start_time,
         }
@@ -353,7 +334,7 @@ class RIAPCController(Fmi2Slave):
             if self._ctrl is None or self._ctrl_key != self._parameter_key():
                 self._build_controller()
             if self._ctrl is not None:
-                self._ctrl.set_state(ControllerState.from_dict({k: _decode(x) for k, x in cs.items()}))
+                self._ctrl.set_state(ControllerState.from_jsonable(cs))
                 for i in range(N_JOINTS):
                     self._tau[i] = float(values[f"tau[{i + 1}]"])
                 self.alpha = float(values["alpha"])

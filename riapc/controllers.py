@@ -128,6 +128,39 @@ class ControllerState:
         """Inverse of :meth:`to_dict`."""
         return cls(**{k: (np.array(v) if isinstance(v, np.ndarray) else v) for k, v in data.items()})
 
+    def to_jsonable(self) -> dict[str, Any]:
+        """A JSON-serialisable view (arrays keep dtype and shape; floats round-trip exactly by repr).
+
+        This is what the controller FMU's serialised state holds (``fmi2SerializeFMUstate``).
+        """
+        return {k: _encode(v) for k, v in self.to_dict().items()}
+
+    @classmethod
+    def from_jsonable(cls, data: dict[str, Any]) -> "ControllerState":
+        """Inverse of :meth:`to_jsonable`; restores the state to the bit."""
+        unknown = set(data) - {f.name for f in dataclasses.fields(cls)}
+        if unknown:
+            raise ControllerInputError(f"state: unknown fields {sorted(unknown)}")
+        return cls(**{k: _decode(v) for k, v in data.items()})
+
+
+def _encode(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        return {"__ndarray__": obj.ravel().tolist(), "dtype": str(obj.dtype), "shape": list(obj.shape)}
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj)
+    return obj
+
+
+def _decode(obj: Any) -> Any:
+    if isinstance(obj, dict) and "__ndarray__" in obj:
+        return np.array(obj["__ndarray__"], dtype=obj["dtype"]).reshape(obj["shape"])
+    return obj
+
 
 class Controller:
     """One controller of the perturbation family (see the module docstring).

@@ -6,7 +6,7 @@ import scipy.linalg
 
 from riapc import plant as pl
 from riapc import robust, robots, trajectory
-from riapc.controllers import Controller, ControllerInputError, make_controller
+from riapc.controllers import Controller, ControllerInputError, ControllerState, make_controller
 from riapc.settings import ControllerSettings, SettingsError
 from riapc.simulate import simulate
 
@@ -260,3 +260,19 @@ def test_other_arm_runs(ref):
     c = make_controller("riapc", ur5, r, s)
     tau, info = c.step(0.0, q0 + 0.01, np.zeros(n))
     assert tau.shape == (n,) and np.all(np.isfinite(tau))
+
+
+def test_state_json_round_trip_is_bit_exact(model, ref):
+    import json
+
+    c = make_controller("riapc", model, ref)
+    k = ref.index(5.0)
+    for i in range(3):
+        c.step(5.0 + i * ref.h, ref.q[k + i] + 0.05, ref.qd[k + i] - 0.3)
+    st = c.get_state()
+    back = ControllerState.from_jsonable(json.loads(json.dumps(st.to_jsonable())))
+    for f in ("P", "K", "A", "B", "tau_fb_prev", "dxi_drho_prev", "dtau_drho_prev"):
+        assert np.array_equal(getattr(back, f), getattr(st, f)) and getattr(back, f).dtype == getattr(st, f).dtype
+    assert (back.rho, back.steps, back.doublings, back.have_previous) == (st.rho, st.steps, st.doublings, st.have_previous)
+    with pytest.raises(ControllerInputError, match="unknown fields"):
+        ControllerState.from_jsonable({"bogus": 1})
