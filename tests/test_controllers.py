@@ -276,3 +276,19 @@ def test_state_json_round_trip_is_bit_exact(model, ref):
     assert (back.rho, back.steps, back.doublings, back.have_previous) == (st.rho, st.steps, st.doublings, st.have_previous)
     with pytest.raises(ControllerInputError, match="unknown fields"):
         ControllerState.from_jsonable({"bogus": 1})
+
+
+def test_nine_joint_arm_closed_loop():
+    """Nothing assumes 6 joints: RIAPC holds the 9-joint Panda (7 arm joints + 2 fingers) in a pose."""
+    panda = robots.load("panda")
+    n = panda.nv
+    assert n == 9
+    q0 = 0.5 * (panda.lowerPositionLimit + panda.upperPositionLimit)
+    N = 400
+    r = trajectory.Reference.from_joint_samples(panda, 0.001, np.tile(q0, (N, 1)), np.zeros((N, n)), np.zeros((N, n)))
+    tau_max = np.maximum(np.abs(r.tau).max(axis=0) * 3.0, 5.0)
+    s = ControllerSettings.generic(n, tau_max=tau_max)
+    p = pl.Plant(panda, pl.PlantSettings(tau_max=tau_max), q0 + 0.01, np.zeros(n))
+    tr = simulate(make_controller("riapc", panda, r, s), p, r, 0.0, 0.3)
+    assert tr.q.shape == (300, n) and np.all(np.isfinite(tr.tau))
+    assert np.abs(tr.error[-1]).max() < np.abs(tr.error[0]).max()  # the 0.01 rad offset shrinks
