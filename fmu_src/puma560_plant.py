@@ -82,14 +82,8 @@ def _defaults() -> dict[str, Any]:
     return _DEFAULTS
 
 
-_BASE_MODEL = None
 
 
-def _base_model():
-    global _BASE_MODEL
-    if _BASE_MODEL is None:
-        _BASE_MODEL = robots.puma560()
-    return _BASE_MODEL
 
 
 class PUMA560Plant(Fmi2Slave):
@@ -225,7 +219,7 @@ class PUMA560Plant(Fmi2Slave):
             return
         try:
             model = robots.perturbed(
-                _base_model(), mass_scale=float(self.mass_scale), length_scale=float(self.length_scale),
+                robots.shared("puma560"), mass_scale=float(self.mass_scale), length_scale=float(self.length_scale),
                 payload_mass=float(self.payload_mass), payload_offset=self._payload_offset.copy(),
             )
             events = tuple(

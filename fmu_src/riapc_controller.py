@@ -67,7 +67,6 @@ FALLBACK_STOP_TIME = 20.0
 _DEFAULT = ControllerSettings()
 
 _REFERENCES: dict[float, Any] = {}
-_BASE_MODEL = None
 
 
 def _reference(h: float) -> Any:
@@ -86,11 +85,6 @@ def _stop_time() -> float:
         return FALLBACK_STOP_TIME
 
 
-def _model():
-    global _BASE_MODEL
-    if _BASE_MODEL is None:
-        _BASE_MODEL = robots.puma560()
-    return _BASE_MODEL
 
 
 class RIAPCController(Fmi2Slave):
@@ -232,7 +226,7 @@ class RIAPCController(Fmi2Slave):
                 raise SettingsError(f"reference_source: must be 0 (built-in) or 1 (inputs q_ref, qd_ref, qdd_ref), got {self.reference_source!r}")
             settings = self._settings()
             reference = _reference(settings.sample_time) if int(self.reference_source) == 0 else None
-            self._ctrl = make_controller(str(self.controller), _model(), reference, settings)
+            self._ctrl = make_controller(str(self.controller), robots.shared("puma560"), reference, settings)
             self._ctrl_key = self._parameter_key()
             self._init_error = None
         except ValueError as exc:  # SettingsError, TrajectoryError, ...

@@ -8,6 +8,7 @@ the PUMA-560 tables themselves.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib.metadata
 from pathlib import Path
 
@@ -27,6 +28,7 @@ __all__ = [
     "perturbed",
     "puma560",
     "example_robot_data_dir",
+    "shared",
 ]
 
 
@@ -209,6 +211,16 @@ def example_robot_data_dir() -> Path:
             i = parts.index("robots")
             return Path(str(dist.locate_file(Path(*parts[: i + 1]))))
     raise RobotError("example-robot-data is installed but ships no robots folder")
+
+
+@functools.lru_cache(maxsize=None)
+def shared(name: str = "puma560") -> pin.Model:
+    """One model per process, for read-only use (FMU instances, sweep workers).
+
+    Controllers and :func:`perturbed` never modify the model they are given; a caller that wants
+    to change a model must use :func:`load` (a fresh copy) instead.
+    """
+    return load(name)
 
 
 def available() -> list[str]:

@@ -139,3 +139,10 @@ def test_bad_urdf_is_a_clear_error(tmp_path):
     f.write_text("<robot name='x'><link name=")
     with pytest.raises(robots.RobotError, match="cannot read URDF"):
         robots.load(str(f))
+
+
+def test_shared_model_is_one_read_only_instance():
+    a, b = robots.shared("puma560"), robots.shared("puma560")
+    assert a is b and a.nv == 6
+    p = robots.perturbed(a, mass_scale=2.0)  # perturbed copies, the shared model is untouched
+    assert p is not a and a.inertias[2].mass == pytest.approx(robots.PUMA560_MASS[1])
