@@ -82,10 +82,6 @@ def _defaults() -> dict[str, Any]:
     return _DEFAULTS
 
 
-
-
-
-
 class PUMA560Plant(Fmi2Slave):
     """The true PUMA-560 under zero-order-hold joint torques (co-simulation slave)."""
 

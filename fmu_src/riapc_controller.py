@@ -85,8 +85,6 @@ def _stop_time() -> float:
         return FALLBACK_STOP_TIME
 
 
-
-
 class RIAPCController(Fmi2Slave):
     """The paper's perturbation controllers for the PUMA-560 (co-simulation slave)."""
 
