@@ -249,3 +249,55 @@ def test_bad_workers_refused_before_anything(tmp_path):
     with pytest.raises(sweep.SweepError, match="--workers"):
         sweep.run_sweep(sweep.from_dict(_doc(), "t"), tmp_path / "o", workers=0)
     assert not (tmp_path / "o").exists()
+
+
+def _old_database(path: Path, spec, engine: str = "library") -> None:
+    """A results database as riapc wrote it before the provenance columns (issue 18 item 4), with one row."""
+    import sqlite3
+
+    from riapc.experiments.sweep import store
+
+    base = sweep.spec.base_scenario(spec)
+    old = store.columns(base.controller_model.nv, len(base.disturbances))[:-len(store.PROVENANCE_COLUMNS)]
+    db = sqlite3.connect(str(path))
+    db.execute("CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT)")
+    db.execute("INSERT INTO meta VALUES ('identity', ?)", (store.identity(spec, engine),))
+    db.execute(f"CREATE TABLE results ({', '.join(f'{c!r} {t}' for c, t in old)}, PRIMARY KEY (sample, controller))")
+    db.execute("INSERT INTO results (sample, controller, status, wall_s, worker) VALUES (0, 'lq', 'ok', 1.5, 'old')")
+    db.commit()
+    db.close()
+
+
+def test_rows_say_how_they_were_made_and_old_databases_resume(tmp_path, client):
+    """Each row: engine, fmu, core, interpolation, settings (JSON) and the id of its worker's provenance;
+    a database from before these columns resumes (migrated; its rows kept, NULL there)."""
+    import importlib.metadata
+
+    from riapc.control.settings import ControllerSettings
+
+    spec = sweep.from_dict(_doc(sweep__samples=2, sweep__controllers=["lq"]), "t")
+    out = tmp_path / "old"
+    out.mkdir()
+    _old_database(out / "results.sqlite", spec)
+    with pytest.raises(sweep.SweepError):  # a layout that is not an older riapc's is still refused
+        bad = tmp_path / "bad"
+        bad.mkdir()
+        import sqlite3
+
+        db = sqlite3.connect(str(bad / "results.sqlite"))
+        db.execute("CREATE TABLE results (sample INTEGER, colour TEXT)")
+        db.commit()
+        db.close()
+        sweep.run_sweep(spec, bad, client=client, figures=False)
+    res = sweep.run_sweep(spec, out, client=client, figures=False)
+    assert res["new_rows"] == 1 and res["tasks_done"] == 2
+    old, new = sweep.read_results(out / "results.sqlite")
+    assert (old["sample"], old["worker"], old["engine"], old["provenance"]) == (0, "old", None, None)
+    assert (new["engine"], new["fmu"], new["core"], new["interpolation"]) == ("library", None, "native", "lm")
+    assert json.loads(new["settings"]) == json.loads(json.dumps(ControllerSettings().to_dict()))
+    docs = sweep.store.read_provenance(out / "results.sqlite")
+    prov = docs[new["provenance"]]
+    assert prov["riapc"]["version"] == importlib.metadata.version("riapc")
+    assert prov["packages"]["numpy"] == np.__version__ and prov["platform"]["machine"]
+    assert json.loads((out / "sweep_summary.json").read_text())["provenance"] == docs
+    assert sweep.run_sweep(spec, out, client=client, figures=False)["new_rows"] == 0  # migrated once, resumes

@@ -11,7 +11,7 @@ from riapc.control.perturbation import Controller
 from riapc.control.qp_mpc import QPMPCController
 from riapc.control.settings import ControllerSettings
 
-__all__ = ["make_controller"]
+__all__ = ["make_controller", "core_of"]
 
 
 def make_controller(
@@ -54,6 +54,20 @@ def make_controller(
     settings = settings if settings is not None else ControllerSettings()
     if name == "qp_mpc":
         return QPMPCController(model, reference, settings)  # numpy only: settings.core does not apply
-    if settings.core == "native":  # the compiled core (docs/native.md); same interface and state
+    if core_of(name, settings) == "native":  # the compiled core (docs/native.md); same interface and state
         return NativeController(name, model, reference, settings)
     return Controller(name, model, reference, settings)
+
+
+def core_of(name: str, settings: ControllerSettings | None = None) -> str:
+    """The implementation :func:`make_controller` builds for ``name`` with ``settings``: ``"native"``
+    (the compiled core) or ``"numpy"`` (qp_mpc always; what a run records as its core).
+
+    Examples
+    --------
+    >>> from riapc.control.settings import ControllerSettings
+    >>> core_of("riapc"), core_of("riapc", ControllerSettings(core="numpy")), core_of("qp_mpc")
+    ('native', 'numpy', 'numpy')
+    """
+    settings = settings if settings is not None else ControllerSettings()
+    return "numpy" if name == "qp_mpc" else settings.core

@@ -14,12 +14,13 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from riapc.control.settings import ControllerSettings
-from riapc.errors import FmuScenarioError, RunnerError
+from riapc.errors import FmuScenarioError, RiapcError, RunnerError
 from riapc.experiments import scenario as scen
-from riapc.fmi import fmubuild, native_build, parameters
+from riapc.fmi import description, fmubuild, native_build, parameters
 from riapc.model import robots, trajectory
 
-__all__ = ["FmuScenarioError", "FMU_KINDS", "CONTROLLER_FMU", "PLANT_FMU", "FMU_LAYERS", "fmu_variable_names", "fmu_parameters", "ensure_fmus"]
+__all__ = ["FmuScenarioError", "FMU_KINDS", "CONTROLLER_FMU", "PLANT_FMU", "FMU_LAYERS", "fmu_variable_names", "fmu_parameters", "ensure_fmus",
+           "fmu_kind"]
 
 #: FMU file names (class names of the fmu_src scripts).
 CONTROLLER_FMU = "RIAPCController.fmu"
@@ -151,3 +152,15 @@ def ensure_fmus(out: str | Path, dist: str | Path = "dist", kind: str = "python"
     c = fmubuild.build(src / "riapc_controller.py", folder)
     p = fmubuild.build(src / "puma560_plant.py", folder)
     return c, p
+
+
+def fmu_kind(fmu: str | Path) -> str | None:
+    """``"native"`` for an FMU packaged by :mod:`riapc.fmi.native_build` (its ``generationTool``),
+    ``"python"`` for a pythonfmu one, else None (another tool, or not a readable FMU)."""
+    try:
+        tool = description.parse(description.read_xml(fmu)).get("generationTool", "")
+    except RiapcError:
+        return None
+    if tool == native_build.__name__:  # "riapc.fmi.native_build" (its generationTool)
+        return "native"
+    return "python" if tool.lower().startswith("pythonfmu") else None

@@ -27,7 +27,8 @@ from riapc.errors import FmuScenarioError, RunnerError
 from riapc.experiments import scenario as scen
 from riapc.experiments.batch import EngineSpec, run_batch
 from riapc.experiments.engines import ENGINES, Outcome, steps_of
-from riapc.experiments.fmus import ensure_fmus, fmu_parameters, fmu_variable_names
+from riapc.experiments.fmus import ensure_fmus, fmu_kind, fmu_parameters, fmu_variable_names
+from riapc.experiments.provenance import provenance, run_provenance
 from riapc.report import plots
 from riapc.report.atomic import unusable_dir, write_atomic
 from riapc.report.progress import RunsProgress
@@ -87,10 +88,13 @@ def _controller_list(sc: scen.Scenario, controllers: Sequence[str] | None) -> tu
     return names
 
 
-def run_record(sc: scen.Scenario, controller: str, outcome: Outcome, engine: str) -> dict[str, Any]:
+def run_record(sc: scen.Scenario, controller: str, outcome: Outcome, engine: str,
+               fmu: str | None = None) -> dict[str, Any]:
     """One run of ``summary.json``: ``scenario, controller``, the metrics of
-    :func:`riapc.sim.metrics.run_metrics` (NaN without rows), ``engine``, ``diverged``, ``error``,
-    ``t_start``, ``t_stop``, ``rows``."""
+    :func:`riapc.sim.metrics.run_metrics` (NaN without rows), ``diverged``, ``error``,
+    ``t_start``, ``t_stop``, ``rows``, and how it was made (:func:`riapc.experiments.provenance.run_provenance`):
+    ``engine``, ``fmu`` (the FMU kind, None for the library engine), ``core``, ``interpolation``,
+    ``settings``."""
     rec: dict[str, Any] = {"scenario": sc.name, "controller": controller}
     if outcome.metrics is not None:
         rec.update(outcome.metrics)
@@ -99,8 +103,9 @@ def run_record(sc: scen.Scenario, controller: str, outcome: Outcome, engine: str
         rec.update({k: [float("nan")] * n for k in ("max_abs_error_rad", "rms_error_rad", "max_error_growth_rad")})
         rec.update(saturated_steps=0, position_bound_violations=0, infeasible_steps=0, alpha_max=float("nan"),
                    rho_max=float("nan"), sim_s=0.0, wall_s=outcome.wall_s)
-    rec.update(engine=engine, diverged=outcome.diverged, error=outcome.error, t_start=sc.t_start, t_stop=sc.t_stop,
+    rec.update(diverged=outcome.diverged, error=outcome.error, t_start=sc.t_start, t_stop=sc.t_stop,
                rows=int(outcome.trace.t.size))
+    rec.update(run_provenance(controller, sc.controller_settings, engine, fmu))
     return rec
 
 
@@ -151,8 +156,11 @@ def run_scenarios(
     Returns
     -------
     dict
-        The summary document ``{"engine", "out", "runs": [...], "files", "figures", "jobs",
-        "wall_s_total", "realtime_factor"}``; each run is a :func:`run_record` (in the order
+        The summary document ``{"engine", "fmu", "provenance", "out", "runs": [...], "files", "figures",
+        "jobs", "wall_s_total", "realtime_factor"}``: ``fmu`` is the FMU kind ("python" or
+        "native", None for the library engine), ``provenance`` the run-independent part of how
+        the results were made (:func:`riapc.experiments.provenance.provenance`: riapc's version
+        and git commit, the platform, the package versions); each run is a :func:`run_record` (in the order
         scenario by scenario, controller by controller, whatever order they ended in);
         ``wall_s_total`` [s] is the wall time of this call, ``realtime_factor`` the simulated
         seconds of every run over it.  CSVs are written as the runs end, the summary once at the
@@ -178,10 +186,12 @@ def run_scenarios(
     if why is not None:
         raise RunnerError(f"--out: {why}")
     spec = EngineSpec(engine)
+    kind = None
     if engine == "fmu":
         for sc, c in items:  # refuse what the FMUs cannot express before running (or building) anything
             fmu_parameters(sc, c)
         c_fmu, p_fmu = fmus if fmus is not None else ensure_fmus(out, kind=fmu)
+        kind = fmu if fmus is None else fmu_kind(c_fmu)
         spec = EngineSpec(engine, (str(c_fmu), str(p_fmu)))
         variables = (fmu_variable_names(c_fmu), fmu_variable_names(p_fmu))
         for sc, c in items:
@@ -203,10 +213,10 @@ def run_scenarios(
         run_batch(items, spec, finished, jobs=jobs, on_progress=display.update if progress else None)
     finally:
         display.close()
-    doc: dict[str, Any] = {"engine": engine, "fmu": fmu if engine == "fmu" and fmus is None else None,
-                           "out": str(out), "runs": [], "files": [], "figures": []}
+    doc: dict[str, Any] = {"engine": engine, "fmu": kind, "provenance": provenance(), "out": str(out), "runs": [],
+                           "files": [], "figures": []}
     for i, (sc, name) in enumerate(items):
-        doc["runs"].append(run_record(sc, name, done[i], engine))
+        doc["runs"].append(run_record(sc, name, done[i], engine, kind))
         doc["files"].append(str(out / f"{sc.name}_{name}.csv"))
     if figures:
         traces = {(sc.name, name): done[i].trace for i, (sc, name) in enumerate(items)}

@@ -19,7 +19,8 @@ from typing import Any, Callable
 from distributed import as_completed
 from tqdm import tqdm
 
-from riapc.experiments.fmus import ensure_fmus, fmu_parameters
+from riapc.experiments.fmus import ensure_fmus, fmu_kind, fmu_parameters
+from riapc.experiments.provenance import run_provenance
 from riapc.experiments.sweep.cluster import cancel, finish, make_client
 from riapc.experiments.sweep.outputs import write_outputs
 from riapc.experiments.sweep.sampling import sample_parameters
@@ -133,10 +134,12 @@ def run_sweep(
     futures: dict[Any, tuple[int, str]] = {}
     db = bar = None
     try:
-        task_fmus = None
+        task_fmus, kind = None, None
         if engine == "fmu":
             c_fmu, p_fmu = fmus if fmus is not None else ensure_fmus(out)
             task_fmus = (str(Path(c_fmu).resolve()), str(Path(p_fmu).resolve()))
+            kind = fmu_kind(c_fmu)
+        how = {c: run_provenance(c, base.controller_settings, engine, kind) for c in controllers}
         out.mkdir(parents=True, exist_ok=True)
         db = open_db(db_path, cols, ident)
         write_outputs(db_path, spec, names, controllers, out, False)  # from now on the summary says what is done
@@ -159,8 +162,8 @@ def run_sweep(
                 except Exception as exc:  # noqa: BLE001 - a killed worker, a cancelled task: recorded, go on
                     res = {"status": "error", "error": f"{type(exc).__name__}: {exc}".splitlines()[0], "metrics": None,
                            "wall_s": None, "worker": None}
-                row = make_row(i, c, params[i], res)
-                insert(db, row)
+                row = make_row(i, c, params[i], res, how[c])
+                insert(db, row, res.get("provenance"))
                 new_rows += 1
                 bar.update(1)
                 if time.monotonic() - written >= OUTPUT_EVERY_S:

@@ -11,7 +11,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from riapc.experiments.sweep.spec import SweepSpec
-from riapc.experiments.sweep.store import read_results
+from riapc.experiments.sweep.store import read_provenance, read_results
 from riapc.report.atomic import write_atomic
 from riapc.report.experiment_plots import sweep_figures
 from riapc.report.tables import json_safe, rows_csv
@@ -65,9 +65,11 @@ def summarize(rows: Sequence[Mapping[str, Any]], samples: int, controllers: Sequ
 def write_outputs(db_path: Path, spec: SweepSpec, cols: Sequence[str], controllers: Sequence[str], out: Path,
                   figures: bool) -> dict[str, Any]:
     """Write ``results.csv``, ``sweep_summary.json`` (and the figures) of this sweep file's tasks, from the
-    database; returns the summary."""
+    database; returns the summary (with ``provenance``: the documents the rows' ``provenance`` ids
+    refer to, :func:`riapc.experiments.sweep.store.read_provenance`)."""
     every = read_results(db_path)
     summary = summarize(every, spec.samples, controllers)
+    summary["provenance"] = read_provenance(db_path)
     rows = current_rows(every, spec.samples, controllers)
     write_atomic(out / "results.csv", rows_csv(rows, cols))
     if figures:

@@ -1,5 +1,11 @@
 """The results database of a sweep (SQLite, ``DIR/results.sqlite``): one row per (sample, controller),
 committed as it arrives, so that an interrupted sweep resumes where it stopped.
+
+Each row says how it was made (:data:`PROVENANCE_COLUMNS`): the engine, the FMU kind, the core, the
+interpolation, the controller settings (JSON) and ``provenance``, the id of a row of the
+``provenance`` table (``id, json``: :func:`riapc.experiments.provenance.provenance` of the worker
+that ran it: riapc's version and git commit, the platform).  A database written before these
+columns existed is migrated when it is opened (the columns are added; its old rows keep NULL there).
 """
 
 from __future__ import annotations
@@ -15,12 +21,16 @@ import numpy as np
 
 from riapc.experiments.sweep.spec import SweepError, SweepSpec
 
-__all__ = ["DB_NAME", "STATUSES", "columns", "make_row", "identity", "read_status", "open_db", "insert", "read_results"]
+__all__ = ["DB_NAME", "STATUSES", "PROVENANCE_COLUMNS", "columns", "make_row", "identity", "read_status", "open_db",
+           "insert", "read_results", "read_provenance", "provenance_id"]
 
 #: Name of the results database inside the output folder.
 DB_NAME = "results.sqlite"
 #: Statuses of a row.
 STATUSES = ("ok", "diverged", "error")
+#: The last columns of a row: how it was made (NULL in the rows of a database from before them).
+PROVENANCE_COLUMNS = (("engine", "TEXT"), ("fmu", "TEXT"), ("core", "TEXT"), ("interpolation", "TEXT"),
+                      ("settings", "TEXT"), ("provenance", "TEXT"))
 
 
 def columns(n: int, m: int) -> list[tuple[str, str]]:
@@ -38,12 +48,20 @@ def columns(n: int, m: int) -> list[tuple[str, str]]:
     cols += [("rms_error_rad", "REAL"), ("max_error_growth_rad", "REAL"), ("saturated_steps", "INTEGER"),
              ("position_bound_violations", "INTEGER"), ("infeasible_steps", "INTEGER"), ("rho_max", "REAL"),
              ("sim_s", "REAL")]
-    return cols
+    return cols + list(PROVENANCE_COLUMNS)
 
 
-def make_row(sample: int, controller: str, params: Mapping[str, Any], res: Mapping[str, Any]) -> dict[str, Any]:
-    """The ``results`` row of one task: its parameters (:func:`riapc.experiments.sweep.sample_parameters`)
-    and its result (:func:`riapc.experiments.sweep.worker.run_task`); non-finite floats as None."""
+def provenance_id(doc: Mapping[str, Any]) -> str:
+    """The id of a provenance document in the ``provenance`` table (16 hex digits of its SHA-256)."""
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def make_row(sample: int, controller: str, params: Mapping[str, Any], res: Mapping[str, Any],
+             run: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The ``results`` row of one task: its parameters (:func:`riapc.experiments.sweep.sample_parameters`),
+    its result (:func:`riapc.experiments.sweep.worker.run_task`; its ``provenance`` document, when
+    there, is referred to by :func:`provenance_id`) and how it ran (``run``:
+    :func:`riapc.experiments.provenance.run_provenance`); non-finite floats as None."""
     row: dict[str, Any] = {"sample": sample, "controller": controller, "status": res["status"], "error": res["error"],
                            "wall_s": res.get("wall_s"), "worker": res.get("worker"),
                            "payload_mass_kg": params["payload_mass"]}
@@ -61,6 +79,11 @@ def make_row(sample: int, controller: str, params: Mapping[str, Any], res: Mappi
         row["max_error_growth_rad"] = float(np.max(met["max_error_growth_rad"]))
         for k in ("saturated_steps", "position_bound_violations", "infeasible_steps", "rho_max", "sim_s"):
             row[k] = met[k]
+    if run is not None:
+        row.update({k: run[k] for k in ("engine", "fmu", "core", "interpolation")})
+        row["settings"] = json.dumps(run["settings"], sort_keys=True)
+    if res.get("provenance") is not None:
+        row["provenance"] = provenance_id(res["provenance"])
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in row.items()}
 
 
@@ -74,6 +97,17 @@ def identity(spec: SweepSpec, engine: str) -> str:
 def _another_sweep(path: Path) -> SweepError:
     return SweepError(f"out: {path} holds another sweep (its base scenario, span, seed, distributions or engine "
                       "differ); use another --out or delete that file")
+
+
+def _missing(have: Sequence[str], cols: Sequence[tuple[str, str]]) -> list[tuple[str, str]] | None:
+    """The columns to add to a table with columns ``have`` (a database from before
+    :data:`PROVENANCE_COLUMNS`: ``[]`` when it has them all), or None for another layout."""
+    names = [c for c, _ in cols]
+    if have == names:
+        return []
+    if len(have) < len(names) and have == names[:len(have)] and set(names[len(have):]) <= {c for c, _ in PROVENANCE_COLUMNS}:
+        return list(cols[len(have):])
+    return None
 
 
 def _another_layout(path: Path) -> SweepError:
@@ -101,7 +135,7 @@ def read_status(path: Path, cols: Sequence[tuple[str, str]], ident: str) -> dict
                 raise _another_sweep(path)
             if "results" not in tables:
                 return {}
-            if [r[1] for r in db.execute("PRAGMA table_info(results)")] != [c for c, _ in cols]:
+            if _missing([r[1] for r in db.execute("PRAGMA table_info(results)")], cols) is None:
                 raise _another_layout(path)
             return {(int(i), str(c)): st for i, c, st in db.execute("SELECT sample, controller, status FROM results")}
         finally:
@@ -121,16 +155,22 @@ def open_db(path: Path, cols: Sequence[tuple[str, str]], ident: str) -> sqlite3.
     db.execute("INSERT OR REPLACE INTO meta VALUES ('identity', ?)", (ident,))
     body = ", ".join(f'"{c}" {t}' for c, t in cols)
     db.execute(f"CREATE TABLE IF NOT EXISTS results ({body}, PRIMARY KEY (sample, controller))")
-    have = [r[1] for r in db.execute("PRAGMA table_info(results)")]
-    if have != [c for c, _ in cols]:
+    db.execute("CREATE TABLE IF NOT EXISTS provenance (id TEXT PRIMARY KEY, json TEXT)")
+    add = _missing([r[1] for r in db.execute("PRAGMA table_info(results)")], cols)
+    if add is None:
         db.close()
         raise _another_layout(path)
+    for c, t in add:  # a database of an older riapc: its rows keep NULL there
+        db.execute(f'ALTER TABLE results ADD COLUMN "{c}" {t}')
     db.commit()
     return db
 
 
-def insert(db: sqlite3.Connection, row: Mapping[str, Any]) -> None:
-    """Insert (replace) one row and commit it."""
+def insert(db: sqlite3.Connection, row: Mapping[str, Any], provenance: Mapping[str, Any] | None = None) -> None:
+    """Insert (replace) one row and commit it, with its ``provenance`` document (kept once per id)."""
+    if provenance is not None:
+        db.execute("INSERT OR IGNORE INTO provenance VALUES (?, ?)",
+                   (provenance_id(provenance), json.dumps(provenance, sort_keys=True)))
     keys = list(row)
     db.execute(f"INSERT OR REPLACE INTO results ({', '.join(chr(34) + k + chr(34) for k in keys)}) "
                f"VALUES ({', '.join('?' for _ in keys)})", [row[k] for k in keys])
@@ -143,5 +183,17 @@ def read_results(path: str | Path) -> list[dict[str, Any]]:
     try:
         db.row_factory = sqlite3.Row
         return [dict(r) for r in db.execute("SELECT * FROM results ORDER BY sample, controller")]
+    finally:
+        db.close()
+
+
+def read_provenance(path: str | Path) -> dict[str, Any]:
+    """``{id: provenance document}`` of a sweep database (empty for one from before the table)."""
+    db = sqlite3.connect(str(path))
+    try:
+        tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        if "provenance" not in tables:
+            return {}
+        return {i: json.loads(doc) for i, doc in db.execute("SELECT id, json FROM provenance ORDER BY id")}
     finally:
         db.close()

@@ -15,6 +15,7 @@ from typing import Any, Mapping
 from distributed import get_worker
 
 from riapc.experiments.engines import Engine, FmuEngine, LibraryEngine, run_one
+from riapc.experiments.provenance import provenance
 from riapc.experiments.sweep.sampling import apply_sample
 from riapc.experiments.sweep.spec import scenario_from_text
 
@@ -67,7 +68,8 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
     -------
     dict
         ``status`` ("ok" | "diverged" | "error"), ``error`` (str or None), ``metrics`` (the dict
-        of :func:`riapc.sim.metrics.run_metrics`, or None), ``wall_s`` [s], ``worker``.  Never raises
+        of :func:`riapc.sim.metrics.run_metrics`, or None), ``wall_s`` [s], ``worker``,
+        ``provenance`` (this worker's :func:`riapc.experiments.provenance.provenance`).  Never raises
         for a failing run: the failure is the result.
     """
     wall = time.perf_counter()
@@ -87,4 +89,4 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
     except Exception as exc:  # noqa: BLE001 - a failing task is recorded, the sweep goes on
         status, error = "error", f"{type(exc).__name__}: {exc}".splitlines()[0]
     return {"status": status, "error": error, "metrics": metrics, "wall_s": time.perf_counter() - wall,
-            "worker": _worker_name()}
+            "worker": _worker_name(), "provenance": provenance()}
