@@ -1,7 +1,10 @@
 """The native core (riapc._native) against the numpy reference: per step, closed loops, state, errors.
 
-The numpy core is the reference (issue 12): torques within 1e-7 N m per step, closed-loop positions
-within 1e-9 rad, gains within 1e-6 of scipy's DARE.  The extension is built by ``pip install .``;
+The numpy core is the reference (issue 12).  Tolerances come from the mathematics (issue 18,
+tests/numerics.py): the two cores run the same arithmetic (the numpy core's one exact DARE is the
+native SDA there, ``sda_start``), so they agree within what a gamma(2n) rounding per step grows to
+along the same run, measured in each test by a numpy run with perturbed inputs; DARE solutions and
+gains are judged by their own residuals through the DARE's perturbation bound.  The extension is built by ``pip install .``;
 these tests fail (never skip) when it is missing.
 """
 
@@ -13,6 +16,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
+import numerics
 from riapc.control import native
 from riapc.control.controllers import Controller, ControllerInputError, ControllerState, make_controller
 from riapc.control.linearize import Linearizer
@@ -71,8 +75,10 @@ def test_model_file_gives_the_same_linearisation(arm):
             if disc == "euler":
                 assert np.array_equal(A, An) and np.array_equal(B, Bn)
             else:
-                # measured: <= 8e-16 (scipy's expm and Eigen's exp are both scaling-and-squaring Pade)
-                assert np.abs(A - An).max() < 1e-13 and np.abs(B - Bn).max() < 1e-13
+                # scipy's expm and Eigen's exp: scaling-and-squaring Pade, each backward stable (about u) on the
+                # (3n x 3n) block matrix; h ||J|| << 1 (condition ~1), so forward within gamma(3n) of ||exp||
+                tol = 2 * numerics.gamma(3 * n) * max(1.0, np.abs(A).sum(axis=1).max())
+                assert np.abs(A - An).max() <= tol and np.abs(B - Bn).max() <= tol
 
 
 def test_model_text_round_trips_every_number(puma):
@@ -94,7 +100,8 @@ def test_model_text_round_trips_every_number(puma):
 
 
 def test_first_step_dare_is_scipys(puma, ref):
-    """The SDA (no stabilising start needed) gives scipy's stabilising solution, LQ and ML weights."""
+    """The SDA (no stabilising start needed) gives scipy's stabilising solution, LQ and ML weights:
+    its own residual is at rounding level, and both answers agree within what their residuals allow."""
     from riapc import _native
 
     s = ControllerSettings()
@@ -105,49 +112,88 @@ def test_first_step_dare_is_scipys(puma, ref):
         lin.discrete(ref.q[k], ref.qd[k], ref.tau[k], A, B)
         for f_q, f_r in ((1.0, 1.0), (s.ml_state_factor, s.ml_input_factor)):
             q, r = f_q * np.array(s.state_weight), f_r * np.array(s.input_weight)
-            P = scipy.linalg.solve_discrete_are(A, B, np.diag(q), np.diag(r))
+            Q, R = np.diag(q), np.diag(r)
+            P = scipy.linalg.solve_discrete_are(A, B, Q, R)
             X = _native.sda_dare(A, B, q, r)
-            K = np.linalg.solve(np.diag(r) + B.T @ P @ B, B.T @ P @ A)
-            Kx = np.linalg.solve(np.diag(r) + B.T @ X @ B, B.T @ X @ A)
-            # measured: P within 2.4e-9 relative (scipy's QZ residual on the ML problem is 4e-13, the
-            # SDA's 4e-16); K within 3.3e-10
-            assert np.linalg.norm(X - P) / np.linalg.norm(P) < 1e-7
-            assert np.linalg.norm(Kx - K) / np.linalg.norm(K) < 1e-8
+            K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+            Kx = np.linalg.solve(R + B.T @ X @ B, B.T @ X @ A)
+            # the SDA's residual is the rounding of the terms it sums (gamma of three 12-term products)
+            assert numerics.dare_terms(A, B, Q, R, X)["rel"] <= numerics.gamma(36)
+            # each answer judged by its own residual, through the DARE's perturbation bound (tests/numerics.py)
+            assert np.linalg.norm(X - P) <= numerics.solution_difference_bound(A, B, Q, R, X, P)
+            assert np.linalg.norm(Kx - K) <= numerics.gain_difference_bound(A, B, Q, R, X, P)
+
+
+@pytest.fixture
+def sda_start(monkeypatch):
+    """The numpy core's one exact DARE (first step) by the native SDA instead of scipy's QZ.
+
+    The two cores then run the same arithmetic from the first step on; how QZ and the SDA differ is
+    ``test_first_step_dare_is_scipys``'s question (a 1e-8 gain difference times a 0.3 rad/s state
+    error is a torque difference no rounding bound covers, and none should).
+    """
+    from riapc import _native
+    from riapc.control import riccati
+
+    def sda(A, B, Q, R):
+        X = _native.sda_dare(A, B, np.ascontiguousarray(np.diag(Q)), np.ascontiguousarray(np.diag(R)))
+        return 0.5 * (X + X.T)
+
+    monkeypatch.setattr(riccati, "solve_dare", sda)
+
+
+def _trio(make, name, *args):
+    """(numpy, native, numpy with gamma(2n)-perturbed inputs) controllers of ``name``."""
+    n = args[0].nv
+    return (make(Controller, name, *args), make(NativeController, name, *args),
+            numerics.PerturbedInputs(make(Controller, name, *args), numerics.gamma(2 * n)))
+
+
+def _make(cls, name, model, ref, s):
+    return cls(name, model, ref, s)
+
+
+def _assert_traces_agree(tn, tc, tp):
+    """Native trace ``tc`` vs numpy ``tn``: within what a gamma(2n) rounding per step grows to over
+    this closed loop, measured by the perturbed numpy trace ``tp`` (tests/numerics.py)."""
+    n = tn.q.shape[1]
+    for what in ("q", "qd", "tau", "alpha", "rho"):
+        numerics.assert_within_rounding(what, getattr(tc, what), getattr(tn, what), getattr(tp, what), n)
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_per_step_on_random_states(puma, ref, name):
-    """Same random states into both cores: torques within 1e-7 N m, the same gains and reports."""
+def test_per_step_on_random_states(puma, ref, name, sda_start):
+    """Same random states into both cores: torques, alpha, rho and gains within rounding, the same reports."""
     s = ControllerSettings(rho_start=2.0)
-    cn, cc = Controller(name, puma, ref, s), NativeController(name, puma, ref, s)
+    cn, cc, cp = _trio(lambda cls, *a: cls(*a), name, puma, ref, s)
     rng = np.random.default_rng(7)
-    worst_tau, worst_gain = 0.0, 0.0
+    rows = {"tau": ([], [], []), "alpha": ([], [], []), "rho": ([], [], []), "gains": ([], [], [])}
     for i in range(60):
         t = 4.5 + 0.001 * i
         k = ref.index(t)
         q = ref.q[k] + 0.02 * rng.normal(size=6)
         qd = ref.qd[k] + 0.3 * rng.normal(size=6)
-        tn, inf_n = cn.step(t, q, qd)
-        tc, inf_c = cc.step(t, q, qd)
-        worst_tau = max(worst_tau, float(np.abs(tn - tc).max()))
+        outs = [c.step(t, q, qd) for c in (cn, cc, cp)]
+        inf_n, inf_c = outs[0][1], outs[1][1]
         assert (inf_c.feasible, inf_c.exact_gains, inf_c.gain_flagged, inf_c.gain_iterations) == (
             inf_n.feasible, inf_n.exact_gains, inf_n.gain_flagged, inf_n.gain_iterations)
-        assert inf_c.alpha == pytest.approx(inf_n.alpha, abs=1e-9) and inf_c.rho == pytest.approx(inf_n.rho, abs=1e-9)
-        for Kc, Kn in zip(cc.gains, cn.gains):
-            if Kn is not None:
-                worst_gain = max(worst_gain, float(np.linalg.norm(Kc - Kn) / np.linalg.norm(Kn)))
-    # measured: 4e-12 N m and 3e-10 (the first step's DARE: SDA vs scipy's QZ, ML problem)
-    assert worst_tau <= 1e-7, worst_tau
-    assert worst_gain <= 1e-8, worst_gain
+        for j, (c, (tau, info)) in enumerate(zip((cn, cc, cp.controller), outs)):
+            rows["tau"][j].append(tau)
+            rows["alpha"][j].append(info.alpha)
+            rows["rho"][j].append(info.rho)
+            rows["gains"][j].append(np.concatenate([K.ravel() for K in c.gains if K is not None]))
+    for what, (num, nat, pert) in rows.items():
+        # within what a gamma(2n) rounding per step grows to (tests/numerics.py), measured here
+        numerics.assert_within_rounding(what, nat, num, pert, 6)
 
 
 def test_gains_exact_along_the_run(puma, ref):
-    """The native gains stay within 1e-6 (relative Frobenius) of scipy's DARE through a 0.1 rad jump."""
+    """The native gains stay scipy's DARE gains (within what both residuals allow) through a 0.1 rad jump."""
     s = ControllerSettings()
     c = NativeController("riapc", puma, ref, s)
     V, W = np.diag(s.state_weight), np.diag(s.input_weight)
     p = _jump_plant(puma, ref, 4.6, 0.1)
-    worst = [0.0, 0.0]
+    checked = 0
     for k in range(400):  # 4.6 .. 5.0 s, through the jump at 4.8 s
         q, qd = p.measure()
         tau, info = c.step(4.6 + k * ref.h, q, qd)
@@ -155,23 +201,22 @@ def test_gains_exact_along_the_run(puma, ref):
         if k % 8:
             continue
         A, B = c.model_matrices
-        for i, (Q, R, K) in enumerate(zip((V, s.ml_state_factor * V), (W, s.ml_input_factor * W), c.gains)):
+        for Q, R, K, X in zip((V, s.ml_state_factor * V), (W, s.ml_input_factor * W), c.gains, c.get_state().P):
             P = scipy.linalg.solve_discrete_are(A, B, Q, R)
             K_ref = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
-            worst[i] = max(worst[i], np.linalg.norm(K - K_ref) / np.linalg.norm(K_ref))
-    assert worst[0] < 1e-6 and worst[1] < 1e-6, worst
+            # the Newton gains (residual <= gain_tolerance) vs QZ's: the DARE's perturbation bound
+            assert np.linalg.norm(K - K_ref) <= numerics.gain_difference_bound(A, B, Q, R, X, P), (k, Q[0, 0])
+            checked += 1
+    assert checked == 100
     assert c.get_state().exact_solves == 1 and c.get_state().flagged_updates == 0
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_closed_loop_puma_through_a_jump(puma, ref, name):
+def test_closed_loop_puma_through_a_jump(puma, ref, name, sda_start):
     """4.7-5.3 s through a 0.2 rad jump (saturation, alpha > 0, rho adaptation): cores agree."""
     s = ControllerSettings()
-    tn = simulate(Controller(name, puma, ref, s), _jump_plant(puma, ref, 4.7), ref, 4.7, 5.3)
-    tc = simulate(NativeController(name, puma, ref, s), _jump_plant(puma, ref, 4.7), ref, 4.7, 5.3)
-    # measured: 3e-16 rad, 5e-13 N m
-    assert np.abs(tn.q - tc.q).max() <= 1e-9
-    assert np.abs(tn.tau - tc.tau).max() <= 1e-7
+    tn, tc, tp = (simulate(c, _jump_plant(puma, ref, 4.7), ref, 4.7, 5.3) for c in _trio(_make, name, puma, ref, s))
+    _assert_traces_agree(tn, tc, tp)
     assert np.array_equal(tn.saturated, tc.saturated) and np.array_equal(tn.feasible, tc.feasible)
     if name in ("iapc", "riapc"):
         assert tn.alpha.max() > 0.1  # the LP was active
@@ -184,12 +229,10 @@ def test_closed_loop_puma_through_a_jump(puma, ref, name):
      dict(horizon=30), dict(newton_max_iterations=1)],
     ids=lambda c: ",".join(c),
 )
-def test_closed_loop_settings_variants(puma, ref, changes):
+def test_closed_loop_settings_variants(puma, ref, changes, sda_start):
     s = ControllerSettings(**changes)
-    tn = simulate(Controller("riapc", puma, ref, s), _jump_plant(puma, ref, 4.75), ref, 4.75, 5.1)
-    tc = simulate(NativeController("riapc", puma, ref, s), _jump_plant(puma, ref, 4.75), ref, 4.75, 5.1)
-    assert np.abs(tn.q - tc.q).max() <= 1e-9
-    assert np.abs(tn.tau - tc.tau).max() <= 1e-7
+    traces = (simulate(c, _jump_plant(puma, ref, 4.75), ref, 4.75, 5.1) for c in _trio(_make, "riapc", puma, ref, s))
+    _assert_traces_agree(*traces)
 
 
 def test_bounded_newton_reports_like_numpy(puma, ref):
@@ -213,7 +256,7 @@ def test_bounded_newton_reports_like_numpy(puma, ref):
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_closed_loop_nine_joint_panda(name):
+def test_closed_loop_nine_joint_panda(name, sda_start):
     """Any n: the 9-joint Panda (the dynamic-size core) holds a pose after a 0.01 rad offset, like numpy."""
     panda = robots.load("panda")
     n = panda.nv
@@ -223,23 +266,21 @@ def test_closed_loop_nine_joint_panda(name):
     tau_max = np.maximum(np.abs(r.tau).max(axis=0) * 3.0, 5.0)
     s = ControllerSettings.generic(n, tau_max=tau_max)
     traces = []
-    for cls in (Controller, NativeController):
+    for c in _trio(_make, name, panda, r, s):
         p = pl.Plant(panda, pl.PlantSettings(tau_max=tau_max), q0 + 0.01, np.zeros(n))
-        traces.append(simulate(cls(name, panda, r, s), p, r, 0.0, 0.2))
-    assert np.abs(traces[0].q - traces[1].q).max() <= 1e-9
-    assert np.abs(traces[0].tau - traces[1].tau).max() <= 1e-7
+        traces.append(simulate(c, p, r, 0.0, 0.2))
+    _assert_traces_agree(*traces)
     assert np.abs(traces[1].error[-1]).max() < np.abs(traces[1].error[0]).max()
 
 
-def test_external_reference_matches_numpy(puma, ref):
+def test_external_reference_matches_numpy(puma, ref, sda_start):
     k = ref.index(3.0)
     sample = (ref.q[k], ref.qd[k], ref.qdd[k])
-    cn, cc = Controller("riapc", puma, None, ControllerSettings()), NativeController("riapc", puma, None, ControllerSettings())
+    cores = _trio(_make, "riapc", puma, None, ControllerSettings())
     for i in range(3):
         q = ref.q[k] + 0.01 * (i + 1)
-        tn, _ = cn.step(3.0, q, ref.qd[k], ref=sample)
-        tc, _ = cc.step(3.0, q, ref.qd[k], ref=sample)
-        assert np.abs(tn - tc).max() <= 1e-7
+        tn, tc, tp = (c.step(3.0, q, ref.qd[k], ref=sample)[0] for c in cores)
+        numerics.assert_within_rounding("tau", tc, tn, tp, 6)  # gamma(2n) per step, measured (tests/numerics.py)
 
 
 def test_state_round_trip_is_bit_exact(puma, ref):
@@ -272,27 +313,29 @@ def test_state_round_trip_is_bit_exact(puma, ref):
     assert np.array_equal(run(), first)
 
 
-def test_state_fields_and_exchange_with_numpy(puma, ref):
+def test_state_fields_and_exchange_with_numpy(puma, ref, sda_start):
     """The native state has every ControllerState field with numpy's shapes, and each core accepts the other's."""
-    cn, cc = Controller("iapc", puma, ref, ControllerSettings()), NativeController("iapc", puma, ref, ControllerSettings())
+    cn, cc, cp = _trio(_make, "iapc", puma, ref, ControllerSettings())
     k = ref.index(5.0)
-    for c in (cn, cc):
+    for c in (cn, cc, cp):
         for i in range(4):
             c.step(5.0 + i * ref.h, ref.q[k + i] + 0.03, ref.qd[k + i] - 0.2)
-    sn, sc = cn.get_state(), cc.get_state()
+    sn, sc, sp = cn.get_state(), cc.get_state(), cp.controller.get_state()
     for field, value in sn.to_dict().items():
         other = getattr(sc, field)
         if isinstance(value, np.ndarray):
             assert other.shape == value.shape and other.dtype == value.dtype
-            assert np.allclose(other, value, rtol=1e-8, atol=1e-10), field
+            if value.size and np.isfinite(value).all():  # within rounding of the same arithmetic (tests/numerics.py)
+                numerics.assert_within_rounding(field, other, value, getattr(sp, field), 6)
+            else:
+                assert np.array_equal(other, value, equal_nan=True), field
         else:
             assert type(other) is type(value), field
     assert (sc.steps, sc.exact_solves, sc.have_previous) == (sn.steps, sn.exact_solves, sn.have_previous)
     cc.set_state(sn)
     cn.set_state(sc)
-    tn, _ = cn.step(5.004, ref.q[k + 4], ref.qd[k + 4])
-    tc, _ = cc.step(5.004, ref.q[k + 4], ref.qd[k + 4])
-    assert np.abs(tn - tc).max() <= 1e-7
+    tn, tc, tp = (c.step(5.004, ref.q[k + 4], ref.qd[k + 4])[0] for c in (cn, cc, cp))
+    numerics.assert_within_rounding("tau", tc, tn, tp, 6)  # states exchanged: still within rounding
     with pytest.raises(ControllerInputError, match="another kind or size"):
         cc.set_state(Controller("lq", puma, ref, ControllerSettings()).get_state())
 
@@ -303,7 +346,7 @@ def _error(c, *args, **kwargs):
     return type(info.value), str(info.value)
 
 
-def test_bad_input_same_error_as_numpy(puma, ref):
+def test_bad_input_same_error_as_numpy(puma, ref, sda_start):
     s = ControllerSettings()
     cn, cc = Controller("riapc", puma, ref, s), NativeController("riapc", puma, ref, s)
     en, ec = Controller("riapc", puma, None, s), NativeController("riapc", puma, None, s)
@@ -329,9 +372,11 @@ def test_bad_input_same_error_as_numpy(puma, ref):
         assert _error(ec, 1.0, q, qd, ref=sample) == _error(en, 1.0, q, qd, ref=sample)
     assert _error(ec, 1.0, q, qd) == _error(en, 1.0, q, qd)  # no built-in reference
     # the controller is still usable, and int or list input goes through the checked path
-    tau_c, _ = cc.step(1.0, list(q), qd.astype(np.float32).astype(float))
-    tau_n, _ = cn.step(1.0, list(q), qd)
-    assert np.abs(tau_c - tau_n).max() <= 1e-7
+    qd32 = qd.astype(np.float32).astype(float)
+    tau_c, _ = cc.step(1.0, list(q), qd32)
+    tau_n, _ = cn.step(1.0, list(q), qd32)
+    tau_p, _ = numerics.PerturbedInputs(Controller("riapc", puma, ref, s), numerics.gamma(12)).step(1.0, q, qd32)
+    numerics.assert_within_rounding("tau", tau_c, tau_n, tau_p, 6)  # gamma(2n) per step, measured (tests/numerics.py)
 
 
 def test_every_setting_is_read_or_refused():
@@ -365,21 +410,21 @@ def test_extension_rpath_is_relative():
 
 
 @pytest.mark.parametrize("name", ("lq_robust", "iapc", "riapc"))
-def test_golden_spans_agree_between_cores(name):
+def test_golden_spans_agree_between_cores(name, sda_start):
     """The golden-trace runs (nominal scenario, 4.75-5.05 s, through the sensor offset): both cores
-    within 1e-9 rad and 1e-7 N m of each other (issue 12)."""
+    within what rounding grows to along the run (tests/numerics.py)."""
     from riapc.experiments import scenario
 
     sc = scenario.load("nominal").with_span(4.75, 5.05)
     ref = sc.reference
     k = ref.index(sc.t_start)
     traces = []
-    for core in ("numpy", "native"):
+    for core in ("numpy", "native", "perturbed"):
         p = pl.Plant(sc.plant_model, sc.plant_settings, ref.q[k], ref.qd[k])
         p.t = sc.t_start
-        c = make_controller(name, sc.controller_model, ref, sc.controller_settings.replace(core=core))
+        c = make_controller(name, sc.controller_model, ref, sc.controller_settings.replace(core=core.replace("perturbed", "numpy")))
         assert isinstance(c, NativeController) == (core == "native")
+        if core == "perturbed":
+            c = numerics.PerturbedInputs(c, numerics.gamma(2 * ref.q.shape[1]))
         traces.append(simulate(c, p, ref, 4.75, 5.05))
-    assert np.abs(traces[0].q - traces[1].q).max() <= 1e-9
-    assert np.abs(traces[0].tau - traces[1].tau).max() <= 1e-7
-    assert np.abs(traces[0].rho - traces[1].rho).max() <= 1e-7
+    _assert_traces_agree(*traces)
