@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 import scipy.linalg
 
+import numerics
+
 from riapc.control import riccati
 from riapc.control.perturbation import Controller
 from riapc.control.settings import ControllerSettings, SettingsError
@@ -83,13 +85,14 @@ def test_paper_jump_takes_four_newton_steps(model, ref):
     _, info = _jump_step(c, ref, 0.2)
     assert info.gain_iterations == 4 and not info.gain_flagged and not info.exact_gains
     assert info.gain_residual <= c.settings.gain_tolerance
-    # the gains are those of scipy's DARE on the same model, to 1e-6 (relative Frobenius)
+    # the gains are those of scipy's DARE on the same model
     A, B = c.model_matrices
     w = lq_ml_weights(c.settings)
-    for K, Q, R in zip(c.gains, w.Q, w.R):
+    for K, Q, R, X in zip(c.gains, w.Q, w.R, c.state.P):
         P = scipy.linalg.solve_discrete_are(A, B, Q, R)
         K_ref = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
-        assert np.linalg.norm(K - K_ref) / np.linalg.norm(K_ref) < 1e-6
+        # each judged by its own residual: the DARE's perturbation bound (tests/numerics.py)
+        assert np.linalg.norm(K - K_ref) <= numerics.gain_difference_bound(A, B, Q, R, X, P)
 
 
 def test_ordinary_steps_take_one_newton_step(model, ref):

@@ -4,6 +4,8 @@ import numpy as np
 import pytest
 import scipy.linalg
 
+import numerics
+
 from riapc.model import plant as pl
 from riapc.control import robust
 from riapc.model import robots, trajectory
@@ -50,12 +52,12 @@ def test_tracks_nominal_reference(model, ref, name):
 
 @pytest.mark.parametrize("jump", [0.1, 0.2])
 def test_gains_exact_along_the_run(model, ref, jump):
-    """The warm Newton steps stay within 1e-6 (relative Frobenius) of scipy's DARE."""
+    """The warm Newton steps stay scipy's DARE gains, within what both residuals allow."""
     s = ControllerSettings()
     c = Controller("riapc", model, ref, s)
     w = lq_ml_weights(s)
     p = _plant(model, ref, 4.6, _jump(jump))
-    worst = [0.0, 0.0]
+    checked = 0
     for k in range(400):  # 4.6 .. 5.0 s, through a jump at 4.8 s
         t = 4.6 + k * ref.h
         q, qd = p.measure()
@@ -65,11 +67,13 @@ def test_gains_exact_along_the_run(model, ref, jump):
             continue
         A, B = c.model_matrices
         K_lq, K_ml = c.gains
-        for i, (Q, R, K) in enumerate([(w.V, w.W, K_lq), (w.V_ml, w.W_ml, K_ml)]):
+        for Q, R, K, X in [(w.V, w.W, K_lq, c.state.P[0]), (w.V_ml, w.W_ml, K_ml, c.state.P[1])]:
             P = scipy.linalg.solve_discrete_are(A, B, Q, R)
             K_ref = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
-            worst[i] = max(worst[i], np.linalg.norm(K - K_ref) / np.linalg.norm(K_ref))
-    assert worst[0] < 1e-6 and worst[1] < 1e-6, worst
+            # Newton's residual <= gain_tolerance, QZ's its own: the DARE's perturbation bound (tests/numerics.py)
+            assert np.linalg.norm(K - K_ref) <= numerics.gain_difference_bound(A, B, Q, R, X, P), (k, Q[0, 0])
+            checked += 1
+    assert checked == 200
     assert c.state.exact_solves == 1  # only the first step solved a DARE: the Newton steps did the rest
     assert c.state.flagged_updates == 0
 
@@ -144,7 +148,8 @@ def test_rho_gradient_matches_finite_difference(model, ref):
     grad = robust.rho_gradient(xi_k, c.state.dxi_drho_prev, info.tau_feedback + rho0 * sens, sens, qad, rad)
     d = 1e-4
     fd = (J(rho0 + d) - J(rho0 - d)) / (2 * d)
-    assert grad == pytest.approx(fd, rel=1e-7, abs=1e-12)
+    # J is quadratic in rho, so the central difference is exact but for rounding: eps |J| / d per evaluation
+    assert grad == pytest.approx(fd, rel=0, abs=4 * numerics.EPS * abs(J(rho0)) / d + numerics.gamma(24) * abs(grad))
 
 
 def test_discrete_sensitivity_is_the_plants_one_step_sensitivity(model, ref):
@@ -182,14 +187,18 @@ def test_default_rho_update_formula(model, ref):
     xi2 = -np.concatenate([q2 - ref.q[k2], qd2 - ref.qd[k2]])
     grad = xi2 @ (np.array(s.adapt_state_weight) * (-(B @ sens) / s.sample_time)) + tau_fb @ (np.array(s.adapt_input_weight) * sens)
     _, info2 = c.step(5.001, q2, qd2)
-    assert info2.rho == pytest.approx(max(0.0, 3.0 - s.gamma * grad), rel=1e-12)
+    terms = np.abs(xi2) @ (np.array(s.adapt_state_weight) * np.abs(B @ sens) / s.sample_time) + np.abs(tau_fb) @ (
+        np.array(s.adapt_input_weight) * np.abs(sens))
+    # the same formula evaluated in another order: gamma(3n) of the summed magnitudes (xi, B s, tau)
+    assert info2.rho == pytest.approx(max(0.0, 3.0 - s.gamma * grad), rel=numerics.EPS, abs=s.gamma * numerics.gamma(18) * terms)
     assert info2.rho != pytest.approx(3.0, rel=1e-3)  # the update did something
 
 
 def test_per_second_reading_is_discrete_over_h(model, ref):
     c1 = _one_step(model, ref, "discrete")[0]
     c2 = _one_step(model, ref, "per_second")[0]
-    assert np.allclose(c2.state.dxi_drho_prev, c1.state.dxi_drho_prev / 0.001, rtol=1e-12)
+    # the same -B s, divided by h once on each side: one correctly rounded division each
+    np.testing.assert_allclose(c2.state.dxi_drho_prev, c1.state.dxi_drho_prev / 0.001, rtol=numerics.EPS, atol=0)
 
 
 def test_state_round_trip_is_bit_exact(model, ref):
@@ -249,10 +258,12 @@ def test_external_reference_matches_builtin(model, ref):
     k = ref.index(3.0)
     c1, c2 = make_controller("iapc", model, ref), make_controller("iapc", model, None)
     q = ref.q[k] + 0.01
-    t1, _ = c1.step(3.0, q, ref.qd[k])
-    t2, _ = c2.step(3.0, q, ref.qd[k], ref=(ref.q[k], ref.qd[k], ref.qdd[k]))
-    # Only the look-ahead torques differ (external reference: tau_N(k) for every j).
-    assert np.allclose(t1, t2, atol=1e-6)
+    t1, i1 = c1.step(3.0, q, ref.qd[k])
+    t2, i2 = c2.step(3.0, q, ref.qd[k], ref=(ref.q[k], ref.qd[k], ref.qdd[k]))
+    # Only the look-ahead torques differ (external reference: tau_N(k) for every j); they enter the LP
+    # only, which is inactive here: the torques are the same arithmetic on the same numbers.
+    assert i1.alpha == i2.alpha == 0.0
+    assert np.array_equal(t1, t2)
 
 
 def test_other_arm_runs(ref):

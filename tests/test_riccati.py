@@ -5,6 +5,8 @@ import numpy as np
 import pytest
 import scipy.linalg
 
+import numerics
+
 from riapc.control import riccati
 from riapc.control.linearize import Linearizer
 from riapc.model.robots import puma560
@@ -41,9 +43,11 @@ def _weights(ml=False):
 def test_gain_matches_control_dlqr(puma_AB, ml):
     A, B = puma_AB
     Q, R = _weights(ml)
-    K = riccati.lq_gain(A, B, riccati.solve_dare(A, B, Q, R), R)
-    K_ref, _, _ = control.dlqr(A, B, Q, R)
-    assert np.linalg.norm(K - K_ref) / np.linalg.norm(K_ref) < 1e-8
+    P = riccati.solve_dare(A, B, Q, R)
+    K = riccati.lq_gain(A, B, P, R)
+    K_ref, P_ref, _ = control.dlqr(A, B, Q, R)
+    # two QZ solvers, each judged by its own residual: the DARE's perturbation bound (tests/numerics.py)
+    assert np.linalg.norm(K - K_ref) <= numerics.gain_difference_bound(A, B, Q, R, P, np.asarray(P_ref))
 
 
 def test_lyapunov_doubling_vs_scipy():
@@ -53,7 +57,11 @@ def test_lyapunov_doubling_vs_scipy():
     S = np.eye(8)
     P, iters = riccati.lyapunov_doubling(Phi, S)
     P_ref = scipy.linalg.solve_discrete_lyapunov(Phi.T, S)
-    assert np.allclose(P, P_ref, rtol=1e-10, atol=1e-10)
+    # L(X) = X - Phi^T X Phi is linear: ||P - P_ref|| <= ||L^-1|| (both residuals + their rounding, gamma(2n) of the terms)
+    sep = np.linalg.svd(np.eye(64) - np.kron(Phi.T, Phi.T), compute_uv=False)[-1]
+    res = [np.linalg.norm(X - Phi.T @ X @ Phi - S) + numerics.gamma(16) * (np.linalg.norm(Phi) ** 2 + 1) * np.linalg.norm(X)
+           for X in (P, P_ref)]
+    assert np.linalg.norm(P - P_ref) <= (res[0] + res[1]) / sep
     assert iters > 5
 
 
@@ -75,12 +83,17 @@ def test_newton_step_from_nearby_solution_is_exact(puma_AB, ml):
     K_ref = riccati.lq_gain(A, B, P_ref, R)
     err0 = np.linalg.norm(riccati.lq_gain(A, B, P_prev, R) - K_ref) / np.linalg.norm(K_ref)
     err1 = np.linalg.norm(K - K_ref) / np.linalg.norm(K_ref)
-    # Newton converges quadratically: one step gains at least two orders of magnitude here
-    # (measured: LQ 3.4e-4 -> 1.9e-7, ML 1.4e-3 -> 1.0e-5; the ML problem is ill-conditioned, cond P ~ 1e6).
-    assert err1 < 1e-2 * err0
-    assert err1 < (1e-6 if not ml else 1e-4)
-    assert res < 1e-7
-    assert np.isclose(res, riccati.dare_residual(A, B, Q, R, P), rtol=1e-3, atol=1e-14)
+    # Newton converges quadratically (Hewer): P1 - P* = Phi0^T (P1 - P*) Phi0 + (K0 - K*)^T G* (K0 - K*) exactly, and
+    # K1 - K* = G^-1 B^T (P1 - P*) Phi* to first order: the predicted error (x2 for second order) plus K_ref's own
+    K0 = riccati.lq_gain(A, B, P_prev, R)
+    G, dK0 = R + B.T @ P_ref @ B, K0 - K_ref
+    E1 = scipy.linalg.solve_discrete_lyapunov((A - B @ K0).T, dK0.T @ G @ dK0)
+    predicted = np.linalg.norm(np.linalg.solve(G, B.T @ E1 @ (A - B @ K_ref)))
+    assert np.linalg.norm(K - K_ref) <= 2 * predicted + numerics.gain_difference_bound(A, B, Q, R, P_ref, P_ref)
+    assert err1 < 1e-2 * err0  # and it gains: one step from one control step away is well inside the quadratic region
+    # the step's residual is dare_residual's, computed in another order: within twice the rounding of its terms
+    assert res == pytest.approx(riccati.dare_residual(A, B, Q, R, P), rel=0,
+                                abs=2 * numerics.dare_terms(A, B, Q, R, P)["floor"] / np.linalg.norm(P))
 
 
 def test_newton_step_batched_equals_single(puma_AB):
@@ -89,12 +102,17 @@ def test_newton_step_batched_equals_single(puma_AB):
     P1, P2 = riccati.solve_dare(A, B, Q1, R1), riccati.solve_dare(A, B, Q2, R2)
     Pb, Kb, _, _ = riccati.newton_step(np.stack([A, A]), np.stack([B, B]), np.stack([Q1, Q2]), np.stack([R1, R2]), np.stack([P1, P2]))
     Ps, Ks, _, _ = riccati.newton_step(A, B, Q2, R2, P2)
-    assert np.allclose(Kb[1], Ks, rtol=1e-12, atol=1e-12)
+    # the same step batched or not: two computed solutions of one DARE, each judged by its residual
+    assert np.linalg.norm(Kb[1] - Ks) <= numerics.gain_difference_bound(A, B, Q2, R2, Pb[1], Ps)
 
 
 def test_residual_flags_a_wrong_solution(puma_AB):
     A, B = puma_AB
     Q, R = _weights()
     P = riccati.solve_dare(A, B, Q, R)
-    assert riccati.dare_residual(A, B, Q, R, P) < 1e-10
-    assert riccati.dare_residual(A, B, Q, R, 1.01 * P) > 1e-6
+    # a 1 % error of P leaves (first order) a residual L(0.01 P) = 0.01 (P - Acl^T P Acl): at least half of it is
+    # seen, and QZ's own residual is below 1 % of that
+    Acl = A - B @ riccati.lq_gain(A, B, P, R)
+    one_percent = 0.01 * np.linalg.norm(P - Acl.T @ P @ Acl) / np.linalg.norm(P)
+    assert riccati.dare_residual(A, B, Q, R, 1.01 * P) > 0.5 * one_percent
+    assert riccati.dare_residual(A, B, Q, R, P) < 0.01 * one_percent

@@ -76,14 +76,17 @@ class _Scaled:
 def test_nominal_gains_match_dlqr(result):
     s = result.summary
     assert s["points"] == result.points == 11
-    # Measured: lq 3.6e-10 (warm Newton path; the exact scipy path is 0.0 since dlqr uses the same
-    # scipy DARE without slycot), ml 2.2e-8 -- against control.dlqr.
-    assert s["gain_rel_err_max"]["lq"] <= 1e-6
-    assert s["gain_rel_err_max"]["ml"] <= 1e-6
+    # verify's own pass criterion (GAIN_TOLERANCE, the product's threshold, far above the DARE
+    # perturbation bound of the ML problem at these points: tests/numerics.py, test_native.py)
+    assert s["gain_rel_err_max"]["lq"] <= verify.GAIN_TOLERANCE
+    assert s["gain_rel_err_max"]["ml"] <= verify.GAIN_TOLERANCE
+    # the same scipy DARE (python-control without slycot) but for riapc's symmetrisation 0.5 (P + P^T): K moves
+    # by at most QZ's asymmetry, i.e. its forward error on the LQ problem (its DARE bound is 1.2e-7 relative, the
+    # residual's rounding included; the asymmetry is its antisymmetric part, a rounding-level 1e-13 when cond G ~ 4)
     assert np.all(result.gain_rel_err["lq_exact"] <= 1e-12)
-    # Solver-free optimality by control.dlyap: lq 3.6e-10, ml 6.4e-9.
-    assert np.max(result.gain_rel_err["lq_stationarity"]) <= 1e-6
-    assert np.max(result.gain_rel_err["ml_stationarity"]) <= 1e-6
+    # solver-free optimality by control.dlyap, judged by the same criterion
+    assert np.max(result.gain_rel_err["lq_stationarity"]) <= verify.GAIN_TOLERANCE
+    assert np.max(result.gain_rel_err["ml_stationarity"]) <= verify.GAIN_TOLERANCE
 
 
 def test_nominal_spectral_radii_below_one(result):
