@@ -87,7 +87,11 @@ def test_cli_small_sweep(tmp_path, capsys):
     csv = (out / "results.csv").read_text().splitlines()
     assert len(csv) == 7 and csv[0].startswith("sample,controller,status")
     assert (out / "max_error.png").stat().st_size > 0 and (out / "error_vs_payload.png").stat().st_size > 0
-    assert "6/6 tasks" in capsys.readouterr().out
+    shown = capsys.readouterr()
+    assert "6/6 tasks" in shown.out
+    err = shown.err.splitlines()  # not a terminal: plain progress lines (issue 18 item 5)
+    assert "\r" not in shown.err and "\x1b" not in shown.err
+    assert "sweep t: start (6 task)" in err and any(s.startswith("sweep t: done (6/6 task) in ") for s in err), err
 
 
 def test_samples_reproducible_from_seed_and_index():

@@ -268,7 +268,8 @@ class CoSimulation:
         t_stop : float
             [s]; the number of steps is ``round((t_stop - t) / h)`` (>= 1).
         progress : bool
-            tqdm progress bar (only when stderr is a terminal).
+            Progress on stderr (:func:`riapc.report.progress.progress_bar`: a tqdm bar on a
+            terminal, else a few plain lines).
         q_abs_max : float
             Stop with :class:`riapc.sim.simulate.DivergenceError` when a plant ``|q|`` exceeds it [rad].
 
@@ -331,10 +332,10 @@ class CoSimulation:
             tr.qd_ref[:] = np.nan
         jacobi = self.order == "jacobi"
         bar = None
-        if progress and sys.stderr.isatty():
-            from tqdm import tqdm
+        if progress:  # imported here: the FMUs bundle riapc/fmi, not riapc/report
+            from riapc.report.progress import progress_bar
 
-            bar = tqdm(total=steps, unit="step", desc="cosim", leave=False)
+            bar = progress_bar(steps, "cosim", "step", sys.stderr, leave=False)
         perf = time.perf_counter
         wall = perf()
         k = 0
@@ -380,6 +381,8 @@ class CoSimulation:
                     raise DivergenceError(f"co-simulation diverged at t = {t + h:.3f} s (|q| > {q_abs_max} rad or non-finite)", out)
                 if bar is not None and k % 100 == 99:
                     bar.update(100)
+            if bar is not None:
+                bar.update(steps - bar.n)  # the last partial hundred: the display closes at the total
         except FmiCallError as exc:
             self._k = k0 + k
             self.t = t0 + h * self._k
@@ -435,7 +438,7 @@ def cosimulate(
     controller_params, plant_params : mapping, optional
         Parameters by name (see :meth:`CoSimulation.start`).
     progress : bool
-        tqdm bar when stderr is a terminal.
+        Progress on stderr (a tqdm bar on a terminal, else a few plain lines).
     order : {"sequential", "jacobi"}
     reference : riapc.model.trajectory.Reference, optional
         External reference (with ``reference_source = 1``).

@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any, Callable
 
 from distributed import as_completed
-from tqdm import tqdm
 
 from riapc.experiments.fmus import ensure_fmus, fmu_kind, fmu_parameters
 from riapc.experiments.provenance import run_provenance
@@ -28,6 +27,7 @@ from riapc.experiments.sweep.spec import SweepError, SweepSpec, base_scenario, l
 from riapc.experiments.sweep.store import DB_NAME, columns, identity, insert, make_row, open_db, read_status
 from riapc.experiments.sweep.worker import run_task
 from riapc.report.atomic import unusable_dir
+from riapc.report.progress import progress_bar
 
 __all__ = ["run_sweep", "main", "OUTPUT_EVERY_S"]
 
@@ -77,7 +77,8 @@ def run_sweep(
         ``on_result(row)`` after each row is committed; an exception from it (e.g.
         ``KeyboardInterrupt``) interrupts the sweep like Ctrl-C.
     progress : bool, optional
-        tqdm bar on stderr (default: only when stderr is a terminal).
+        Progress on stderr (default True; :func:`riapc.report.progress.progress_bar`: a tqdm bar
+        on a terminal, else plain lines at the start, about every 10 % and at the end).
     retry_errors : bool
         Run again the rows whose status is "error" (default: every row present is finished).
     figures : bool
@@ -151,9 +152,8 @@ def run_sweep(
                 fut = client.submit(run_task, task, key=f"riapc-sweep-{i}-{c}-{uuid.uuid4().hex[:8]}", pure=False,
                                     retries=0)
                 futures[fut] = (i, c)
-            show = sys.stderr.isatty() if progress is None else progress
-            bar = tqdm(total=len(todo), desc=f"sweep {spec.name}", unit="task", file=sys.stderr, disable=not show,
-                       dynamic_ncols=True, mininterval=0.5)
+            bar = progress_bar(len(todo), f"sweep {spec.name}", "task", sys.stderr, progress is None or bool(progress),
+                               dynamic_ncols=True, mininterval=0.5)
             written = time.monotonic()
             for fut in as_completed(list(futures)):
                 i, c = futures.pop(fut)

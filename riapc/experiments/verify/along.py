@@ -13,7 +13,6 @@ from typing import Any, Protocol
 
 import numpy as np
 import pinocchio as pin
-from tqdm import tqdm
 
 from riapc.control import riccati
 from riapc.control.perturbation import Controller
@@ -26,6 +25,7 @@ from riapc.experiments.verify.checks import (
     stationarity_err,
 )
 from riapc.model.trajectory import nominal_torques
+from riapc.report.progress import progress_bar
 
 __all__ = ["DEFAULT_STRIDE", "GainSource", "VerifyResult", "verify"]
 
@@ -155,8 +155,9 @@ def verify(
     n_freq : int
         Frequency points of the margin computation.
     progress : callable(done, total) or bool, optional
-        Called after each check point; ``None`` shows a tqdm bar when stderr is a terminal,
-        ``False`` shows nothing.
+        Called after each check point; ``None`` shows progress on stderr (a tqdm bar on a
+        terminal, else a few plain lines: :func:`riapc.report.progress.progress_bar`), ``False``
+        shows nothing.
 
     Returns
     -------
@@ -224,7 +225,7 @@ def verify(
     gm = np.empty((P, n))
     pm = np.empty((P, n))
 
-    bar = tqdm(total=P, desc="verify", unit="pt") if progress is None and sys.stderr.isatty() else None
+    bar = progress_bar(P, "verify", "pt", sys.stderr) if progress is None else None  # tqdm, or plain lines
 
     k_done = -1
     for p, k in enumerate(checks):
