@@ -2,9 +2,10 @@
 // the pinocchio::Model as written, never recomputed (no appendBodyToJoint: summing an inertia
 // onto a zero one is not exact), so that the C++ model equals the Python one to the bit.
 #include "riapc/model_io.hpp"
+#include "riapc/text_reader.hpp"
 
-#include <cerrno>
-#include <cstdlib>
+#include <cmath>
+#include <iterator>
 #include <sstream>
 #include <vector>
 
@@ -14,73 +15,7 @@
 namespace riapc {
 namespace {
 
-class Reader {
- public:
-  explicit Reader(std::istream& in) : in_(in) {}
-
-  // Next non-empty line split into words; returns false at end of input.
-  bool next() {
-    std::string line;
-    while (std::getline(in_, line)) {
-      ++lineno_;
-      std::istringstream ss(line);
-      words_.clear();
-      pos_ = 0;
-      std::string w;
-      while (ss >> w) words_.push_back(w);
-      if (!words_.empty()) return true;
-    }
-    return false;
-  }
-
-  void expect_line(const std::string& key) {
-    if (!next()) fail("unexpected end of file, expected '" + key + "'");
-    if (words_[0] != key) fail("expected '" + key + "', got '" + words_[0] + "'");
-    pos_ = 1;
-  }
-
-  const std::string& key() const { return words_[0]; }
-  void skip_key() { pos_ = 1; }
-
-  std::string word(const char* what) {
-    if (pos_ >= words_.size()) fail(std::string("missing ") + what);
-    return words_[pos_++];
-  }
-
-  double number(const char* what) {
-    const std::string w = word(what);
-    errno = 0;
-    char* end = nullptr;
-    const double v = std::strtod(w.c_str(), &end);
-    if (end == w.c_str() || *end != '\0' || errno == ERANGE)
-      fail(std::string(what) + ": '" + w + "' is not a number");
-    return v;
-  }
-
-  long integer(const char* what, long lo, long hi) {
-    const std::string w = word(what);
-    char* end = nullptr;
-    const long v = std::strtol(w.c_str(), &end, 10);
-    if (end == w.c_str() || *end != '\0' || v < lo || v > hi)
-      fail(std::string(what) + ": '" + w + "' is not an integer in [" + std::to_string(lo) + ", " +
-           std::to_string(hi) + "]");
-    return v;
-  }
-
-  void done() {
-    if (pos_ != words_.size()) fail("unexpected extra value '" + words_[pos_] + "'");
-  }
-
-  [[noreturn]] void fail(const std::string& msg) const {
-    throw ModelFormatError("model file, line " + std::to_string(lineno_) + ": " + msg);
-  }
-
- private:
-  std::istream& in_;
-  std::vector<std::string> words_;
-  std::size_t pos_ = 0;
-  long lineno_ = 0;
-};
+using Reader = TextReader<ModelFormatError>;
 
 pinocchio::SE3 read_se3(Reader& r) {
   Eigen::Matrix3d R;
@@ -92,7 +27,8 @@ pinocchio::SE3 read_se3(Reader& r) {
 }
 
 pinocchio::Inertia read_inertia(Reader& r) {
-  const double mass = r.number("mass");
+  const double mass = r.number("mass");  // finite (TextReader::number)
+  if (mass < 0.0) r.fail("mass: " + format_number(mass) + " must be >= 0");
   Eigen::Vector3d c;
   for (int i = 0; i < 3; ++i) c(i) = r.number("com");
   Eigen::Matrix<double, 6, 1> I;  // Pinocchio's Symmetric3 order: xx, xy, yy, xz, yz, zz
@@ -110,31 +46,36 @@ pinocchio::JointModel make_joint(Reader& r, const std::string& type, const Eigen
   if (type == "JointModelPZ") return JointModelPZ();
   if (type == "JointModelRevoluteUnaligned") return JointModelRevoluteUnaligned(axis);
   if (type == "JointModelPrismaticUnaligned") return JointModelPrismaticUnaligned(axis);
-  r.fail("joint type '" + type +
+  r.fail("joint type '" + clip_text(type, 80) +
          "' is not supported (revolute or prismatic joints with nq == nv only)");
 }
 
 }  // namespace
 
 pinocchio::Model read_model(std::istream& in) {
-  Reader r(in);
-  r.expect_line("riapc-model");
+  return read_model_text(std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()));
+}
+
+pinocchio::Model read_model_text(const std::string& text) {
+  Reader r(text, "model file");
+  r.expect("riapc-model");
   if (r.integer("format version", 1, 1) != 1) r.fail("unknown format version");
   r.done();
   pinocchio::Model model;
-  r.expect_line("name");
+  r.expect("name");
   model.name = r.word("name");
   r.done();
-  r.expect_line("gravity");
+  r.expect("gravity");
   for (int i = 0; i < 3; ++i) model.gravity.linear()[i] = r.number("gravity");
   model.gravity.angular().setZero();
   r.done();
-  r.expect_line("joints");
+  r.expect("joints");
   const long nj = r.integer("joint count", 1, 10000);
   r.done();
+  r.check_count(nj, 40, "joints");  // a joint line and an inertia line each
   std::vector<pinocchio::Inertia> inertias;
   for (long j = 1; j <= nj; ++j) {
-    r.expect_line("joint");
+    r.expect("joint");
     const std::string name = r.word("joint name");
     const std::string type = r.word("joint type");
     const long parent = r.integer("parent joint", 0, j - 1);
@@ -143,7 +84,7 @@ pinocchio::Model read_model(std::istream& in) {
     const pinocchio::SE3 placement = read_se3(r);
     r.done();
     model.addJoint(static_cast<pinocchio::JointIndex>(parent), make_joint(r, type, axis), placement, name);
-    r.expect_line("inertia");
+    r.expect("inertia");
     inertias.push_back(read_inertia(r));
     r.done();
   }
@@ -178,18 +119,21 @@ pinocchio::Model read_model(std::istream& in) {
     const Field* f = nullptr;
     for (const Field& cand : fields)
       if (name == cand.name) f = &cand;
-    if (f == nullptr) r.fail("unknown vector '" + name + "'");
+    if (f == nullptr) r.fail("unknown vector '" + clip_text(name, 80) + "'");
     Eigen::VectorXd v(f->size);
-    for (int i = 0; i < f->size; ++i) v(i) = r.number(f->name);
+    // Limits may be +-inf (no limit); every other number of the file must be finite.
+    const bool is_limit = name.find("Limit") != std::string::npos && name != "positionLimitMargin";
+    for (int i = 0; i < f->size; ++i) v(i) = r.number(f->name, is_limit);
     r.done();
     *f->value = v;
   }
-  if (r.key() != "frames") r.fail("expected 'frames', got '" + r.key() + "'");
+  if (r.key() != "frames") r.fail("expected 'frames', got '" + clip_text(r.key(), 80) + "'");
   r.skip_key();
   const long nf = r.integer("frame count", 0, 100000);
   r.done();
+  r.check_count(nf, 40, "frames");
   for (long k = 1; k <= nf; ++k) {
-    r.expect_line("frame");
+    r.expect("frame");
     const std::string name = r.word("frame name");
     const long pj = r.integer("frame parent joint", 0, nj);
     const long pf = r.integer("frame parent frame", 0, k - 1);
@@ -203,14 +147,10 @@ pinocchio::Model read_model(std::istream& in) {
                                     static_cast<pinocchio::FrameType>(type), inertia),
                    false);
   }
-  r.expect_line("end");
+  r.expect("end");
   r.done();
   return model;
 }
 
-pinocchio::Model read_model_text(const std::string& text) {
-  std::istringstream in(text);
-  return read_model(in);
-}
 
 }  // namespace riapc

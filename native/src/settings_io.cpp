@@ -1,10 +1,10 @@
 // Reader of the plain settings text (see include/riapc/settings.hpp).
 #include <cmath>
-#include <cstdlib>
+#include <iterator>
 #include <map>
-#include <sstream>
 
 #include "riapc/settings.hpp"
+#include "riapc/text_reader.hpp"
 
 namespace riapc {
 
@@ -13,7 +13,7 @@ Kind parse_kind(const std::string& name) {
   if (name == "lq_robust") return Kind::lq_robust;
   if (name == "iapc") return Kind::iapc;
   if (name == "riapc") return Kind::riapc;
-  throw SettingsFormatError("controller: unknown name '" + name + "'; expected lq, lq_robust, iapc or riapc");
+  throw SettingsFormatError("controller: unknown name '" + clip_text(name) + "'; expected lq, lq_robust, iapc or riapc");
 }
 
 namespace {
@@ -22,12 +22,6 @@ namespace {
   throw SettingsFormatError(field + ": " + msg);
 }
 
-double to_number(const std::string& field, const std::string& w) {
-  char* end = nullptr;
-  const double v = std::strtod(w.c_str(), &end);
-  if (end == w.c_str() || *end != '\0' || !std::isfinite(v)) fail(field, "'" + w + "' is not a finite number");
-  return v;
-}
 
 }  // namespace
 
@@ -62,6 +56,10 @@ void Settings::validate() const {
 }
 
 Settings read_settings(std::istream& in) {
+  return read_settings_text(std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()));
+}
+
+Settings read_settings_text(const std::string& text) {
   Settings s;
   std::map<std::string, std::vector<double>*> vectors = {
       {"state_weight", &s.state_weight},
@@ -84,44 +82,43 @@ Settings read_settings(std::istream& in) {
   };
   std::map<std::string, bool*> flags = {{"robust_in_constraints", &s.robust_in_constraints},
                                         {"lookahead", &s.lookahead}};
-  // "name: value -> member" for the string-valued choices.
-  struct Choice {
-    const char* a;
-    const char* b;
-  };
-  std::string line;
+  TextReader<SettingsFormatError> r(text, "settings");
   bool ended = false;
-  while (std::getline(in, line)) {
-    std::istringstream ss(line);
-    std::string key;
-    if (!(ss >> key)) continue;
+  while (r.next()) {
+    const std::string key = r.key();
+    r.skip_key();
     if (key == "end") {
+      r.done();
       ended = true;
       break;
     }
-    std::vector<std::string> words;
-    for (std::string w; ss >> w;) words.push_back(w);
+    auto bad = [&](const std::string& msg) { r.fail(clip_text(key, 80) + ": " + msg); };
     if (auto it = vectors.find(key); it != vectors.end()) {
       it->second->clear();
-      for (const std::string& w : words) it->second->push_back(to_number(key, w));
+      while (r.left() > 0) it->second->push_back(r.number(key));
     } else if (auto it = scalars.find(key); it != scalars.end()) {
-      if (words.size() != 1) fail(key, "expected one number");
-      *it->second = to_number(key, words[0]);
+      if (r.left() != 1) bad("expected one number");
+      *it->second = r.number(key);
     } else if (auto it = integers.find(key); it != integers.end()) {
-      if (words.size() != 1) fail(key, "expected one integer");
-      const double v = to_number(key, words[0]);
-      if (v != std::floor(v) || std::abs(v) > 1e9) fail(key, "expected an integer");
+      if (r.left() != 1) bad("expected one integer");
+      // Python writes an int ("5"); a float with an integral value ("5.0") is accepted too.
+      const std::string w = r.words()[1];
+      double v = 0.0;
+      if (!TextReader<SettingsFormatError>::parse_double(w, v) || !std::isfinite(v) || v != std::floor(v) || std::abs(v) > 1e9)
+        bad("'" + clip_text(w, 80) + "' is not an integer");
+      r.word(key.c_str());
       *it->second = static_cast<int>(v);
     } else if (auto it = flags.find(key); it != flags.end()) {
-      if (words.size() != 1 || (words[0] != "true" && words[0] != "false")) fail(key, "expected true or false");
-      *it->second = words[0] == "true";
+      if (r.left() != 1 || (r.words()[1] != "true" && r.words()[1] != "false")) bad("expected true or false");
+      *it->second = r.word(key.c_str()) == "true";
     } else {
-      if (words.size() != 1) fail(key, "expected one word");
-      const std::string& w = words[0];
+      if (r.left() != 1) bad("expected one word");
+      const std::string w = r.word(key.c_str());
       auto pick = [&](const char* a, const char* b) {
         if (w == a) return false;
         if (w == b) return true;
-        fail(key, "expected '" + std::string(a) + "' or '" + b + "', got '" + w + "'");
+        bad("expected '" + std::string(a) + "' or '" + b + "', got '" + clip_text(w) + "'");
+        return false;
       };
       if (key == "robust_surface") s.robust_surface_riccati = pick("paper", "riccati");
       else if (key == "rho_sensitivity") s.rho_per_second = !pick("per_second", "discrete");
@@ -130,19 +127,16 @@ Settings read_settings(std::istream& in) {
       else if (key == "qp_solver") { /* the QP-MPC baseline's: not used by this core */ }
       else if (key == "interpolation") {
         // The LP of this core is the paper's LM interpolation; lt, lmt and lmt_qp are the numpy core's.
-        if (w != "lm") fail(key, "the native core implements 'lm' only, got '" + w + "'; use the numpy core");
+        if (w != "lm") bad("the native core implements 'lm' only, got '" + clip_text(w) + "'; use the numpy core");
       }
-      else fail(key, "unknown setting");
+      else bad("unknown setting");
     }
+    r.done();
   }
   if (!ended) throw SettingsFormatError("settings: no 'end' line (truncated file?)");
   s.validate();
   return s;
 }
 
-Settings read_settings_text(const std::string& text) {
-  std::istringstream in(text);
-  return read_settings(in);
-}
 
 }  // namespace riapc

@@ -227,6 +227,18 @@ def _pythonpath_env() -> dict[str, str]:
     return env
 
 
+def _min_max(var: interfaces.Var) -> tuple[float | None, float | None]:
+    """``(min, max)`` of a Real/Integer variable for modelDescription.xml (None: not written).
+
+    A parameter's accepted range ``[low, high]`` (``low_open``: FMI's ``min`` is inclusive, so it
+    says ``>= low``; the FMU refuses ``low`` itself at initialisation); an input's or output's
+    scale ``|x| <= high`` as ``[-high, high]``.
+    """
+    if var.causality == "parameter":
+        return var.low, var.high
+    return (None, None) if var.high is None else (-var.high, var.high)
+
+
 def complete_from_interface(xml: bytes, interface: Interface | None = None) -> bytes:
     """Complete a pythonfmu modelDescription.xml from the FMU's interface table.
 
@@ -267,6 +279,11 @@ def complete_from_interface(xml: bytes, interface: Interface | None = None) -> b
         sv.set("description", var.element_description(i))
         if var.fmi_variability is not None:
             sv.set("variability", var.fmi_variability)
+        typed = next(iter(sv), None)
+        if typed is not None and typed.tag in ("Real", "Integer"):
+            for attr, x in zip(("min", "max"), _min_max(var)):
+                if x is not None:
+                    typed.set(attr, repr(float(x)) if typed.tag == "Real" else str(int(x)))
     units = {v.name: v.unit for v in table if v.unit is not None}
     display = {v.name: v.display_unit for v in table if v.display_unit is not None}
     return complete_model_description(ET.tostring(root), units, display, table.direct_feedthrough)

@@ -318,6 +318,25 @@ SAMPLE_TIME_RANGE = (1.0e-4, 1.0)
 QD_GARBAGE = 1.0e6  # [rad/s]
 QDD_GARBAGE = 1.0e9  # [rad/s^2]
 TAU_GARBAGE = 1.0e9  # [N m]
+#: The plant's outputs past which a step is refused (fmi2Discard, the plant left as before it): a
+#: joint 10^4 times past the controller's input scale Q_SCALE is numerical garbage, as is a velocity
+#: past QD_GARBAGE; the applied torque is at most tau_max (<= TAU_SCALE) plus a torque pulse (<= TAU_SCALE).
+Q_GARBAGE = 1.0e6  # [rad]
+TAU_APPLIED_MAX = 2.0 * TAU_SCALE  # [N m]
+
+#: Plausible ranges of the controller's parameters (issue 18), checked at fmi2ExitInitializationMode by
+#: name (Var.check) and written as min/max into modelDescription.xml.  Each is 10^2 or more beyond
+#: every value used in the repository (scenarios/, sweeps/, docs/study, tests: ml_input_factor 1e2-1e8
+#: in docs/study/interpolation/ml_gain.py, ml_state_factor 0.1-0.5, gamma 0.5-3, epsilon 1-2,
+#: horizon 1-200, relinearize_every 1-10) and well inside where the DARE and the LP stay
+#: meaningful: ml_*_factor = 1e300 passed before and made every step fmi2Discard ("DARE has no
+#: stabilising solution"), gamma = 1e300 gave tau ~ 2e298.
+ML_FACTOR_RANGE = (1.0e-6, 1.0e10)  # [-] V' = f V, W' = f W
+GAMMA_MAX = 1.0e6  # [(N m)^2 / cost unit]
+EPSILON_MAX = 1.0e6  # [units of z]
+HORIZON_MAX = 10_000  # [samples]: the core's own limit (native/src/settings_io.cpp Settings::validate)
+RELINEARIZE_MAX = 1_000_000  # [steps]
+DQ_MAX_MAX = 10.0 * Q_SCALE  # [rad]
 
 #: Controller names the controller FMU accepts (``qp_mpc`` needs a QP solver the FMU does not bundle).
 FMU_CONTROLLERS = tuple(c for c in CONTROLLERS if c != "qp_mpc")
@@ -376,7 +395,7 @@ CONTROLLER = Interface(
         Var("qdd_ref", _IN, _R, "external reference acceleration (reference_source = 1)", "step.ref.qdd", JOINTS,
             "rad/s2", "deg/s2", high=QDD_GARBAGE),
         Var("tau", _OUT, _R, "commanded joint torque tau_k, computed in doStep(t_k, h) from the inputs at t_k",
-            "step.tau", JOINTS, "N.m", high=TAU_GARBAGE),
+            "step.tau", JOINTS, "N.m", high=TAU_GARBAGE),  # an output past `high`: the step is discarded
         Var("alpha", _OUT, _R, "interpolation parameter alpha of eq. (8), in [0, 1] [-]", "info.alpha"),
         Var("rho", _OUT, _R, "uncertainty bound rho_k of the robust term (12)", "info.rho", unit="N.m",
             start=lambda n: ControllerSettings().rho_start, high=TAU_GARBAGE),
@@ -386,21 +405,23 @@ CONTROLLER = Interface(
         Var("reference_source", _PAR, _I,
             "0: built-in pick-and-place (riapc.model.trajectory.default_reference); 1: inputs q_ref, qd_ref, qdd_ref",
             "controller.reference", start=0, choices=(0, 1)),
-        Var("horizon", _PAR, _I, "control horizon n_c of the LP (11), >= 1 [samples]", "settings.horizon"),
+        Var("horizon", _PAR, _I, "control horizon n_c of the LP (11), >= 1 [samples]", "settings.horizon",
+            low=1, high=HORIZON_MAX),
         Var("relinearize_every", _PAR, _I, "re-linearise and update the gains every this many steps, >= 1",
-            "settings.relinearize_every"),
+            "settings.relinearize_every", low=1, high=RELINEARIZE_MAX),
         Var("tau_max", _PAR, _R, "actuator torque bound tau_M used by the LP (> 0)", "settings.tau_max", JOINTS, "N.m",
-            low=0.0, low_open=True),
+            low=0.0, high=TAU_SCALE, low_open=True),
         Var("dq_max", _PAR, _R, "bound on |q - q_N| in the LP (11) (> 0)", "settings.dq_max", JOINTS, "rad", "deg",
-            low=0.0, low_open=True),
-        Var("epsilon", _PAR, _R, "boundary-layer width of the robust term (12), > 0 [units of z]", "settings.epsilon"),
-        Var("gamma", _PAR, _R, "learning rate of the rho adaptation (13), >= 0", "settings.gamma"),
+            low=0.0, high=DQ_MAX_MAX, low_open=True),
+        Var("epsilon", _PAR, _R, "boundary-layer width of the robust term (12), > 0 [units of z]", "settings.epsilon",
+            low=0.0, high=EPSILON_MAX, low_open=True),
+        Var("gamma", _PAR, _R, "learning rate of the rho adaptation (13), >= 0", "settings.gamma", low=0.0, high=GAMMA_MAX),
         Var("rho_start", _PAR, _R, "initial uncertainty bound rho_0 (>= 0)", "settings.rho_start", unit="N.m",
             low=0.0, high=TAU_SCALE),
         Var("ml_state_factor", _PAR, _R, "V' = ml_state_factor V for the mean-level gain, > 0 [-]",
-            "settings.ml_state_factor"),
+            "settings.ml_state_factor", low=ML_FACTOR_RANGE[0], high=ML_FACTOR_RANGE[1]),
         Var("ml_input_factor", _PAR, _R, "W' = ml_input_factor W for the mean-level gain, > 0 [-]",
-            "settings.ml_input_factor"),
+            "settings.ml_input_factor", low=ML_FACTOR_RANGE[0], high=ML_FACTOR_RANGE[1]),
         Var("sample_time", _PAR, _R, "control period h; every communication step must equal it", "settings.sample_time",
             unit="s", low=SAMPLE_TIME_RANGE[0], high=SAMPLE_TIME_RANGE[1]),
         Var("rho_sensitivity", _PAR, _S, "sensitivity in the rho update: per_second (printed eq. 15) or discrete",
@@ -419,18 +440,18 @@ PLANT = Interface(
     (
         Var("tau", _IN, _R, "commanded joint torque", "step.tau", JOINTS, "N.m", high=TAU_SCALE),
         Var("q", _OUT, _R, "measured joint position (sensor offsets included)", "measure.q", JOINTS, "rad", "deg",
-            start=lambda n: _reference_start()[0]),
+            start=lambda n: _reference_start()[0], high=Q_GARBAGE),
         Var("qd", _OUT, _R, "measured joint velocity", "measure.qd", JOINTS, "rad/s", "deg/s",
-            start=lambda n: _reference_start()[1]),
+            start=lambda n: _reference_start()[1], high=QD_GARBAGE),
         Var("tau_applied", _OUT, _R, "torque applied in the last step: saturated input + torque pulses",
-            "state.tau_applied", JOINTS, "N.m"),
+            "state.tau_applied", JOINTS, "N.m", high=TAU_APPLIED_MAX),
         Var("saturated", _OUT, _B, "any joint's input torque was clipped in the last step", "state.saturated"),
         Var("ee_pos", _OUT, _R, "end-effector (frame ee) position in the world frame, axis", "ee_pos", 3, "m",
             element="axis"),
         Var("q_true", _OUT, _R, "true joint position (no sensor offset; for logging and metrics)", "state.q", JOINTS,
-            "rad", "deg", start=lambda n: _reference_start()[0]),
+            "rad", "deg", start=lambda n: _reference_start()[0], high=Q_GARBAGE),
         Var("qd_true", _OUT, _R, "true joint velocity (for logging and metrics)", "state.v", JOINTS, "rad/s", "deg/s",
-            start=lambda n: _reference_start()[1]),
+            start=lambda n: _reference_start()[1], high=QD_GARBAGE),
         Var("q_start", _PAR, _R, "initial joint position", "plant.q0", JOINTS, "rad", "deg",
             start=lambda n: _reference_start()[0], low=-Q_SCALE, high=Q_SCALE),
         Var("qd_start", _PAR, _R, "initial joint velocity", "plant.v0", JOINTS, "rad/s", "deg/s",

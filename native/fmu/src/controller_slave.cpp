@@ -55,7 +55,7 @@ std::shared_ptr<const ControllerResources> load(const std::string& dir) {
   auto r = std::make_shared<ControllerResources>();
   auto vars = std::make_shared<VariableMap>(read_variables(dir + "/variables.txt"));
   if (vars->kind != "controller")
-    throw ResourceError(dir + "/variables.txt: kind '" + vars->kind + "', this binary is a controller FMU");
+    throw ResourceError("resources/variables.txt: kind '" + vars->kind + "', this binary is a controller FMU");
   r->vars = vars;
   r->model_text = read_file(dir + "/model.txt");
   r->settings_text = read_file(dir + "/settings.txt");
@@ -67,16 +67,16 @@ std::shared_ptr<const ControllerResources> load(const std::string& dir) {
   try {
     s = riapc::read_settings_text(r->settings_text);
   } catch (const riapc::SettingsFormatError& e) {
-    throw ResourceError(dir + "/settings.txt: " + e.what());
+    throw ResourceError(std::string("resources/settings.txt: ") + e.what());
   }
   std::shared_ptr<riapc::Linearizer> lin;
   try {
     lin = riapc::Linearizer::from_text(r->model_text, s.sample_time, s.discretization);
   } catch (const riapc::ModelFormatError& e) {
-    throw ResourceError(dir + "/model.txt: " + e.what());
+    throw ResourceError(std::string("resources/model.txt: ") + e.what());
   }
   if (lin->nv() != vars->joints || s.n() != vars->joints || r->reference->n != vars->joints)
-    throw ResourceError(dir + ": model.txt has " + std::to_string(lin->nv()) + " joints, settings.txt " +
+    throw ResourceError("resources/: model.txt has " + std::to_string(lin->nv()) + " joints, settings.txt " +
                         std::to_string(s.n()) + ", reference.txt " + std::to_string(r->reference->n) + ", variables.txt " +
                         std::to_string(vars->joints));
   (*cache)[dir] = r;
@@ -96,7 +96,7 @@ std::string words_of(const std::vector<const ScalarVar*>& vs, const Values& v, s
       case Type::String:
         w = v.s[slot];
         if (w.empty() || w.find_first_of(" \t\r\n\v\f") != std::string::npos) {
-          error = "parameter " + x->name + " = '" + w + "' must be one word";
+          error = "parameter " + x->name + " = '" + clip(w) + "' must be one word";
           return "";
         }
         break;
@@ -169,7 +169,7 @@ class ControllerSlave final : public Slave {
   std::string on_step(double t, double h) override {
     const double hs = core_->settings().sample_time;
     if (!(std::isfinite(h) && std::abs(h - hs) <= 1e-9 * hs))
-      return "do_step: communicationStepSize = " + repr(h) + " must equal sample_time = " + repr(hs) + " s; step discarded";
+      return "communicationStepSize = " + num(h) + " must equal sample_time = " + num(hs) + " s; step discarded";
     const bool external = !core_->has_reference();
     std::string msg = external ? check_inputs({&q_, &qd_, &q_ref_, &qd_ref_, &qdd_ref_}, t) : check_inputs({&q_, &qd_}, t);
     if (!msg.empty()) return msg;
@@ -185,14 +185,15 @@ class ControllerSlave final : public Slave {
     } catch (const std::exception& e) {  // riapc::InputError, riapc::RiccatiError, Eigen/Pinocchio size errors
       core_->set_state(saved_);
       const std::string what = *e.what() ? e.what() : "the core failed";
-      return "do_step at t = " + repr(t) + ": " + what + largest_input(b, n) + "; step discarded";
+      return "at t = " + num(t) + ": " + clip(what) + largest_input(b, n) + "; step discarded";
     }
-    for (std::size_t i = 0; i < n; ++i)
-      if (!std::isfinite(out_.tau[i])) {
-        core_->set_state(saved_);
-        return "do_step at t = " + repr(t) + ": output " + tau_[i]->name + " = " + repr(out_.tau[i]) + " is not finite" +
-               largest_input(b, n) + "; step discarded";
-      }
+    // The outputs against their table bounds (tau, rho: TAU_GARBAGE) are checked by Slave::do_step
+    // (check_outputs, then on_undo_step); alpha must lie in [0, 1] (riapc_controller_slave.py).
+    if (!(std::isfinite(out_.alpha) && 0.0 <= out_.alpha && out_.alpha <= 1.0)) {
+      core_->set_state(saved_);
+      return "output alpha = " + num(out_.alpha) + " at t = " + num(t) + " is not in [0, 1]" + largest_input(b, n) +
+             "; step discarded";
+    }
     for (std::size_t i = 0; i < n; ++i) real(tau_[i]) = out_.tau[i];
     real(alpha_) = out_.alpha;
     real(rho_) = out_.rho;
@@ -200,13 +201,13 @@ class ControllerSlave final : public Slave {
     return "";
   }
 
+  void on_undo_step() override { core_->set_state(saved_); }
+
   void on_reset() override {
     if (core_) core_->reset();
   }
 
   void save_model(Writer& w) const override {
-    w.u64(core_ ? 1 : 0);
-    if (!core_) return;
     const riapc::State s = core_->get_state();
     w.u64(static_cast<std::uint64_t>(core_->gains()));
     w.i64(s.steps);
@@ -224,11 +225,7 @@ class ControllerSlave final : public Slave {
     w.i64(s.doublings);
   }
 
-  void load_model(Reader& r, bool initialised) override {
-    if (r.u64() == 0) {
-      if (initialised) throw BlobError("an initialised state without a controller");
-      return;
-    }
+  void load_model(Reader& r) override {
     const std::size_t n = static_cast<std::size_t>(vars().joints), nx = 2 * n;
     const std::uint64_t g = r.u64();
     if (g != 1 && g != 2) throw BlobError("bad number of gains");
@@ -246,7 +243,6 @@ class ControllerSlave final : public Slave {
     s.B = r.f64s(nx * n);
     s.exact_solves = r.i64();
     s.doublings = r.i64();
-    if (!initialised) return;  // a state taken before fmi2ExitInitializationMode: the values are enough
     // Rebuild the controller when the restored parameters differ (riapc_controller.py _restore_extra).
     const std::string key = parameter_key();
     std::unique_ptr<riapc::Controller> fresh;
@@ -274,7 +270,7 @@ class ControllerSlave final : public Slave {
           big = std::abs(b[a * n + i]);
           worst = a == 0 ? q_[i] : qd_[i];
         }
-    return " (largest input: " + worst->name + " = " + repr(real(worst)) + ")";
+    return " (largest input: " + worst->name + " = " + num(real(worst)) + ")";
   }
 
   /// The controller for the current parameters, or nullptr with `msg` naming the parameter.
@@ -299,8 +295,8 @@ class ControllerSlave final : public Slave {
       if (integer(source_) == 0) {
         ref = res_->reference;
         if (std::abs(s.sample_time - ref->h) > 1e-12 * ref->h) {
-          msg = "invalid parameter sample_time = " + repr(s.sample_time) + " s: the built-in reference " +
-                "(resources/reference.txt) is sampled at " + repr(ref->h) + " s; use reference_source = 1 or an FMU " +
+          msg = "invalid parameter sample_time = " + num(s.sample_time) + " s: the built-in reference " +
+                "(resources/reference.txt) is sampled at " + num(ref->h) + " s; use reference_source = 1 or an FMU " +
                 "built with that sample time";
           return nullptr;
         }

@@ -5,7 +5,9 @@
 #include <cstdint>
 #include <exception>
 #include <memory>
+#include <mutex>
 #include <new>
+#include <set>
 #include <string>
 
 #include "fmi2Functions.h"
@@ -19,33 +21,50 @@ std::unique_ptr<Slave> create_slave(const std::string& instance, const std::stri
 
 namespace {
 
+using riapc_fmu::Call;
 using riapc_fmu::Slave;
 
-constexpr std::uint64_t kComponentTag = 0x7269617063464d55ULL;  // "riapcFMU"
-
 struct Component {
-  std::uint64_t tag = kComponentTag;
   std::unique_ptr<Slave> slave;
   fmi2CallbackFunctions callbacks;  // a copy: the host's struct need not outlive fmi2Instantiate
 };
 
+// The live instances of this binary.  A component is looked up by its pointer value before it is
+// used, so a NULL, freed or garbage pointer, or an instance of the other FMU (both binaries are
+// often loaded in one process), is refused without being dereferenced.  Never destroyed (no static
+// destructor at exit or dlclose while a host still frees instances).
+std::mutex& live_mutex() {
+  static auto* m = new std::mutex;
+  return *m;
+}
+std::set<const void*>& live() {
+  static auto* s = new std::set<const void*>;
+  return *s;
+}
+
 Slave* slave_of(fmi2Component c) {
-  auto* comp = static_cast<Component*>(c);
-  if (comp == nullptr || comp->tag != kComponentTag || !comp->slave) return nullptr;
-  return comp->slave.get();
+  std::lock_guard<std::mutex> lock(live_mutex());
+  if (c == nullptr || live().count(c) == 0) return nullptr;
+  return static_cast<Component*>(c)->slave.get();
 }
 
 void host_log(const fmi2CallbackFunctions* cb, const char* instance, fmi2Status status, const std::string& msg) {
   if (cb == nullptr || cb->logger == nullptr) return;
-  const std::string text = riapc_fmu::format_safe(std::string(instance ? instance : "?") + ": " + msg);
+  // The message names the instance clipped to 200 bytes (host text); the logger gets the host's own name.
+  const std::string text = riapc_fmu::format_safe(riapc_fmu::clip(instance ? instance : "?") + ": " + msg);
   cb->logger(cb->componentEnvironment, instance ? instance : "?", status, "logStatusError", text.c_str());
 }
 
+/// Check the component and the state-machine table (Slave::allowed), then run `f`; any C++
+/// exception becomes fmi2Error with a message.
 template <class F>
-fmi2Status guarded(fmi2Component c, const char* call, F&& f) {
+fmi2Status guarded(fmi2Component c, Call which, F&& f) {
   Slave* s = slave_of(c);
   if (s == nullptr) return fmi2Error;  // NULL, freed or foreign component: nothing to log to
+  const char* call = riapc_fmu::call_name(which);
   try {
+    const fmi2Status st = s->allowed(which);
+    if (st != fmi2OK) return st;
     return f(*s);
   } catch (const std::bad_alloc&) {
     return s->fail(fmi2Error, std::string(call) + ": out of memory");
@@ -87,6 +106,8 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
       host_log(functions, name, fmi2Error, "fmi2Instantiate: " + error);
       return nullptr;
     }
+    std::lock_guard<std::mutex> lock(live_mutex());
+    live().insert(comp.get());
     return comp.release();
   } catch (const std::exception& e) {
     host_log(functions, name, fmi2Error, std::string("fmi2Instantiate: ") + e.what());
@@ -97,82 +118,83 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
 }
 
 FMI2_Export void fmi2FreeInstance(fmi2Component c) {
-  auto* comp = static_cast<Component*>(c);
-  if (comp == nullptr || comp->tag != kComponentTag) return;
-  comp->tag = 0;
+  {
+    std::lock_guard<std::mutex> lock(live_mutex());
+    if (c == nullptr || live().erase(c) == 0) return;  // not an instance of this binary (or freed twice)
+  }
   try {
-    delete comp;
+    delete static_cast<Component*>(c);  // the Slave frees every FMU state it still holds
   } catch (...) {
   }
 }
 
 FMI2_Export fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String categories[]) {
-  return guarded(c, "fmi2SetDebugLogging", [&](Slave& s) { return s.set_debug_logging(on, n, categories); });
+  return guarded(c, Call::SetDebugLogging, [&](Slave& s) { return s.set_debug_logging(on, n, categories); });
 }
 FMI2_Export fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDefined, fmi2Real tol, fmi2Real start,
                                            fmi2Boolean stopDefined, fmi2Real stop) {
-  return guarded(c, "fmi2SetupExperiment", [&](Slave& s) { return s.setup_experiment(tolDefined, tol, start, stopDefined, stop); });
+  return guarded(c, Call::SetupExperiment, [&](Slave& s) { return s.setup_experiment(tolDefined, tol, start, stopDefined, stop); });
 }
 FMI2_Export fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
-  return guarded(c, "fmi2EnterInitializationMode", [&](Slave& s) { return s.enter_initialization_mode(); });
+  return guarded(c, Call::EnterInitializationMode, [&](Slave& s) { return s.enter_initialization_mode(); });
 }
 FMI2_Export fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
-  return guarded(c, "fmi2ExitInitializationMode", [&](Slave& s) { return s.exit_initialization_mode(); });
+  return guarded(c, Call::ExitInitializationMode, [&](Slave& s) { return s.exit_initialization_mode(); });
 }
 FMI2_Export fmi2Status fmi2Terminate(fmi2Component c) {
-  return guarded(c, "fmi2Terminate", [&](Slave& s) { return s.terminate(); });
+  return guarded(c, Call::Terminate, [&](Slave& s) { return s.terminate(); });
 }
 FMI2_Export fmi2Status fmi2Reset(fmi2Component c) {
-  return guarded(c, "fmi2Reset", [&](Slave& s) { return s.reset(); });
+  return guarded(c, Call::Reset, [&](Slave& s) { return s.reset(); });
 }
 
 FMI2_Export fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real value[]) {
-  return guarded(c, "fmi2GetReal", [&](Slave& s) { return s.get_real(vr, n, value); });
+  return guarded(c, Call::GetReal, [&](Slave& s) { return s.get_real(vr, n, value); });
 }
 FMI2_Export fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer value[]) {
-  return guarded(c, "fmi2GetInteger", [&](Slave& s) { return s.get_integer(vr, n, value); });
+  return guarded(c, Call::GetInteger, [&](Slave& s) { return s.get_integer(vr, n, value); });
 }
 FMI2_Export fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean value[]) {
-  return guarded(c, "fmi2GetBoolean", [&](Slave& s) { return s.get_boolean(vr, n, value); });
+  return guarded(c, Call::GetBoolean, [&](Slave& s) { return s.get_boolean(vr, n, value); });
 }
 FMI2_Export fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String value[]) {
-  return guarded(c, "fmi2GetString", [&](Slave& s) { return s.get_string(vr, n, value); });
+  return guarded(c, Call::GetString, [&](Slave& s) { return s.get_string(vr, n, value); });
 }
 FMI2_Export fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real value[]) {
-  return guarded(c, "fmi2SetReal", [&](Slave& s) { return s.set_real(vr, n, value); });
+  return guarded(c, Call::SetReal, [&](Slave& s) { return s.set_real(vr, n, value); });
 }
 FMI2_Export fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer value[]) {
-  return guarded(c, "fmi2SetInteger", [&](Slave& s) { return s.set_integer(vr, n, value); });
+  return guarded(c, Call::SetInteger, [&](Slave& s) { return s.set_integer(vr, n, value); });
 }
 FMI2_Export fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean value[]) {
-  return guarded(c, "fmi2SetBoolean", [&](Slave& s) { return s.set_boolean(vr, n, value); });
+  return guarded(c, Call::SetBoolean, [&](Slave& s) { return s.set_boolean(vr, n, value); });
 }
 FMI2_Export fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String value[]) {
-  return guarded(c, "fmi2SetString", [&](Slave& s) { return s.set_string(vr, n, value); });
+  return guarded(c, Call::SetString, [&](Slave& s) { return s.set_string(vr, n, value); });
 }
 
 FMI2_Export fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate* state) {
-  return guarded(c, "fmi2GetFMUstate", [&](Slave& s) { return s.get_fmu_state(state); });
+  return guarded(c, Call::GetFMUstate, [&](Slave& s) { return s.get_fmu_state(state); });
 }
 FMI2_Export fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
-  return guarded(c, "fmi2SetFMUstate", [&](Slave& s) { return s.set_fmu_state(state); });
+  return guarded(c, Call::SetFMUstate, [&](Slave& s) { return s.set_fmu_state(state); });
 }
 FMI2_Export fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate* state) {
-  return guarded(c, "fmi2FreeFMUstate", [&](Slave& s) { return s.free_fmu_state(state); });
+  return guarded(c, Call::FreeFMUstate, [&](Slave& s) { return s.free_fmu_state(state); });
 }
 FMI2_Export fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t* size) {
-  return guarded(c, "fmi2SerializedFMUstateSize", [&](Slave& s) { return s.serialized_size(state, size); });
+  return guarded(c, Call::SerializedFMUstateSize, [&](Slave& s) { return s.serialized_size(state, size); });
 }
 FMI2_Export fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte out[], size_t size) {
-  return guarded(c, "fmi2SerializeFMUstate", [&](Slave& s) { return s.serialize(state, out, size); });
+  return guarded(c, Call::SerializeFMUstate, [&](Slave& s) { return s.serialize(state, out, size); });
 }
 FMI2_Export fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte in[], size_t size, fmi2FMUstate* state) {
-  return guarded(c, "fmi2DeSerializeFMUstate", [&](Slave& s) { return s.deserialize(in, size, state); });
+  return guarded(c, Call::DeSerializeFMUstate, [&](Slave& s) { return s.deserialize(in, size, state); });
 }
 
 FMI2_Export fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference[], size_t,
                                                     const fmi2ValueReference[], size_t, const fmi2Real[], fmi2Real[]) {
-  return guarded(c, "fmi2GetDirectionalDerivative", [&](Slave& s) {
+  return guarded(c, Call::GetDirectionalDerivative, [&](Slave& s) {
     return s.fail(fmi2Error, "fmi2GetDirectionalDerivative: not provided (providesDirectionalDerivative = false)");
   });
 }
@@ -180,36 +202,36 @@ FMI2_Export fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2V
 // ---- Co-Simulation
 FMI2_Export fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference[], size_t, const fmi2Integer[],
                                                    const fmi2Real[]) {
-  return guarded(c, "fmi2SetRealInputDerivatives", [&](Slave& s) {
+  return guarded(c, Call::SetRealInputDerivatives, [&](Slave& s) {
     return s.fail(fmi2Error, "fmi2SetRealInputDerivatives: not supported (canInterpolateInputs = false)");
   });
 }
 FMI2_Export fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference[], size_t, const fmi2Integer[],
                                                     fmi2Real[]) {
-  return guarded(c, "fmi2GetRealOutputDerivatives", [&](Slave& s) {
+  return guarded(c, Call::GetRealOutputDerivatives, [&](Slave& s) {
     return s.fail(fmi2Error, "fmi2GetRealOutputDerivatives: not supported (maxOutputDerivativeOrder = 0)");
   });
 }
 FMI2_Export fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
-  return guarded(c, "fmi2DoStep", [&](Slave& s) { return s.do_step(t, h, noSetFMUStatePriorToCurrentPoint); });
+  return guarded(c, Call::DoStep, [&](Slave& s) { return s.do_step(t, h, noSetFMUStatePriorToCurrentPoint); });
 }
 FMI2_Export fmi2Status fmi2CancelStep(fmi2Component c) {
-  return guarded(c, "fmi2CancelStep", [&](Slave& s) { return s.cancel_step(); });
+  return guarded(c, Call::CancelStep, [&](Slave& s) { return s.cancel_step(); });
 }
 FMI2_Export fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status* value) {
-  return guarded(c, "fmi2GetStatus", [&](Slave& s) { return s.get_status(k, value); });
+  return guarded(c, Call::GetStatus, [&](Slave& s) { return s.get_status(k, value); });
 }
 FMI2_Export fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real* value) {
-  return guarded(c, "fmi2GetRealStatus", [&](Slave& s) { return s.get_real_status(k, value); });
+  return guarded(c, Call::GetRealStatus, [&](Slave& s) { return s.get_real_status(k, value); });
 }
 FMI2_Export fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Integer* value) {
-  return guarded(c, "fmi2GetIntegerStatus", [&](Slave& s) { return s.get_integer_status(k, value); });
+  return guarded(c, Call::GetIntegerStatus, [&](Slave& s) { return s.get_integer_status(k, value); });
 }
 FMI2_Export fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean* value) {
-  return guarded(c, "fmi2GetBooleanStatus", [&](Slave& s) { return s.get_boolean_status(k, value); });
+  return guarded(c, Call::GetBooleanStatus, [&](Slave& s) { return s.get_boolean_status(k, value); });
 }
 FMI2_Export fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2String* value) {
-  return guarded(c, "fmi2GetStringStatus", [&](Slave& s) { return s.get_string_status(k, value); });
+  return guarded(c, Call::GetStringStatus, [&](Slave& s) { return s.get_string_status(k, value); });
 }
 
 }  // extern "C"

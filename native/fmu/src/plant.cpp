@@ -13,6 +13,7 @@
 #include <pinocchio/multibody.hpp>
 
 #include "riapc/model_io.hpp"
+#include "riapc/text_reader.hpp"
 
 namespace riapc_fmu {
 
@@ -27,7 +28,7 @@ std::string fmt_g(double x) {
 /// Python's list repr of n copies of x ([1.0, 1.0, ...]).
 std::string list_of(double x, int n) {
   std::string s = "[";
-  for (int i = 0; i < n; ++i) s += (i ? ", " : "") + repr(x);
+  for (int i = 0; i < n; ++i) s += (i ? ", " : "") + riapc::format_number(x);
   return s + "]";
 }
 
@@ -47,7 +48,7 @@ std::shared_ptr<Model> read_model_file(const std::string& path) {
   try {
     return std::make_shared<Model>(riapc::read_model_text(text));
   } catch (const riapc::ModelFormatError& e) {
-    throw ResourceError(path + ": " + e.what());
+    throw ResourceError("resources/model.txt: " + std::string(e.what()));
   }
 }
 
@@ -68,12 +69,12 @@ std::shared_ptr<Model> perturbed(const Model& model, double mass_scale, double l
   check_scale(length_scale, "length_scale");
   if (!(std::isfinite(payload_mass) && 0.0 <= payload_mass && payload_mass <= c.payload_mass_max))
     throw std::runtime_error("payload_mass: must be finite and in [0, " + fmt_g(c.payload_mass_max) + "] kg, got " +
-                             repr(payload_mass));
+                             riapc::format_number(payload_mass));
   for (int k = 0; k < 3; ++k)
     if (!std::isfinite(payload_offset[k]) || std::abs(payload_offset[k]) > c.payload_offset_max)
       throw std::runtime_error("payload_offset: expected 3 finite values within +-" + fmt_g(c.payload_offset_max) +
-                               " m, got (" + repr(payload_offset[0]) + ", " + repr(payload_offset[1]) + ", " +
-                               repr(payload_offset[2]) + ")");
+                               " m, got (" + riapc::format_number(payload_offset[0]) + ", " + riapc::format_number(payload_offset[1]) + ", " +
+                               riapc::format_number(payload_offset[2]) + ")");
   if (!model.existFrame(c.payload_frame))
     throw std::runtime_error("payload_frame: model has no frame '" + c.payload_frame + "'");
 
@@ -224,7 +225,7 @@ std::string Plant::step(const double* tau, double h) {
   for (int i = 0; i < n; ++i)
     if (!std::isfinite(u[i])) return "tau: every value must be finite";
   if (!(std::isfinite(h) && 0.0 < h && h <= max_step_))
-    return "h: step must be finite, > 0 and <= " + fmt_g(max_step_) + " s, got " + repr(h);
+    return "h: step must be finite, > 0 and <= " + fmt_g(max_step_) + " s, got " + riapc::format_number(h);
   PlantState& s = state;
   const double t0 = s.t;
   keep_.q = s.q;  // all-or-nothing

@@ -29,11 +29,11 @@ std::shared_ptr<const PlantResources> load(const std::string& dir) {
   auto r = std::make_shared<PlantResources>();
   auto vars = std::make_shared<VariableMap>(read_variables(dir + "/variables.txt"));
   if (vars->kind != "plant")
-    throw ResourceError(dir + "/variables.txt: kind '" + vars->kind + "', this binary is a plant FMU");
+    throw ResourceError("resources/variables.txt: kind '" + vars->kind + "', this binary is a plant FMU");
   r->vars = vars;
   r->model = read_model_file(dir + "/model.txt");
   if (model_nv(*r->model) != vars->joints || model_nq(*r->model) != vars->joints)
-    throw ResourceError(dir + "/model.txt: the arm has " + std::to_string(model_nv(*r->model)) +
+    throw ResourceError("resources/model.txt: the arm has " + std::to_string(model_nv(*r->model)) +
                         " joints, variables.txt " + std::to_string(vars->joints));
   r->constants = read_plant_constants(dir + "/plant.txt", vars->joints);
   (*cache)[dir] = r;
@@ -114,26 +114,26 @@ class PlantSlave final : public Slave {
       if (at != std::string::npos) msg.replace(at, 13, "is not a finite torque");
       return msg;
     }
-    if (!(std::isfinite(h) && h > 0.0)) return "do_step: communicationStepSize = " + repr(h) + " must be > 0; step discarded";
-    const double t_keep = plant_->state.t;
-    plant_->state.t = t;  // the plant's time is the FMU time (self._plant.t = t)
+    if (!(std::isfinite(h) && h > 0.0)) return "communicationStepSize = " + num(h) + " must be > 0; step discarded";
+    saved_ = plant_->state;  // a refused step changes nothing (also one whose outputs fail check_outputs)
+    plant_->state.t = t;     // the plant's time is the FMU time (self._plant.t = t)
     for (std::size_t i = 0; i < tau_.size(); ++i) u_[i] = real(tau_[i]);
     msg = plant_->step(u_.data(), h);
     if (!msg.empty()) {
-      plant_->state.t = t_keep;  // a refused step changes nothing
-      return "do_step at t = " + repr(t) + ": " + msg + "; step discarded";
+      plant_->state = saved_;
+      return "at t = " + num(t) + ": " + msg + "; step discarded";
     }
     publish();
     return "";
   }
+
+  void on_undo_step() override { plant_->state = saved_; }
 
   void on_reset() override {
     if (plant_) plant_->reset();
   }
 
   void save_model(Writer& w) const override {
-    w.u64(plant_ ? 1 : 0);
-    if (!plant_) return;
     const PlantState& s = plant_->state;
     w.f64(s.t);
     w.f64s(std::vector<double>(s.q.data(), s.q.data() + s.q.size()));
@@ -144,11 +144,7 @@ class PlantSlave final : public Slave {
     w.u64(s.saturated ? 1 : 0);
   }
 
-  void load_model(Reader& r, bool initialised) override {
-    if (r.u64() == 0) {
-      if (initialised) throw BlobError("an initialised state without a plant");
-      return;  // values restored; the plant is (re)built at fmi2ExitInitializationMode
-    }
+  void load_model(Reader& r) override {
     const int n = vars().joints;
     PlantState s;
     s.t = r.f64();
@@ -163,7 +159,6 @@ class PlantSlave final : public Slave {
     if (nf > 1000) throw BlobError("bad disturbance count");
     for (std::uint64_t k = 0; k < nf; ++k) s.fired.push_back(r.u64() != 0 ? 1 : 0);
     s.saturated = r.u64() != 0;
-    if (!initialised) return;  // a state taken before fmi2ExitInitializationMode: the values are enough
     // Rebuild the plant when the restored parameters differ (puma560_plant.py _restore_extra).
     const std::string key = parameter_key();
     std::unique_ptr<Plant> fresh;
@@ -199,7 +194,7 @@ class PlantSlave final : public Slave {
     cfg.substeps = integer(substeps_);
     DisturbanceKind kind;
     if (!parse_disturbance_kind(string(kind_), kind))
-      throw std::runtime_error("kind: unknown disturbance kind '" + string(kind_) + "'");
+      throw std::runtime_error("kind: unknown disturbance kind '" + clip(string(kind_)) + "'");
     for (const Event& e : events_) {
       Disturbance d;
       d.time = real(e.time);
@@ -250,6 +245,7 @@ class PlantSlave final : public Slave {
   const ScalarVar *saturated_, *friction_, *substeps_, *payload_mass_, *mass_scale_, *length_scale_, *kind_, *duration_;
   std::vector<Event> events_;
   std::unique_ptr<Plant> plant_;
+  PlantState saved_;
   std::string key_;
   std::vector<double> u_, mq_, mqd_;
 };

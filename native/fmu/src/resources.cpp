@@ -1,6 +1,8 @@
 // Readers of the native FMUs' resources/ files (see resources.hpp).
 #include "resources.hpp"
 
+#include "riapc/text_reader.hpp"
+
 #include <cerrno>
 #include <charconv>
 #include <cmath>
@@ -12,67 +14,19 @@
 namespace riapc_fmu {
 namespace {
 
-/// Line reader with the file name and line number in every error.
-class Lines {
- public:
-  Lines(const std::string& path) : path_(path), text_(read_file(path)), in_(text_) {}
+/// How messages name a resource file: "resources/<file>" (the folder is the host's text; it is
+/// named once, clipped, by create_checked).
+std::string display_name(const std::string& path) {
+  const auto slash = path.find_last_of('/');
+  return "resources/" + (slash == std::string::npos ? path : path.substr(slash + 1));
+}
 
-  bool next() {
-    std::string line;
-    while (std::getline(in_, line)) {
-      ++lineno_;
-      words_.clear();
-      pos_ = 0;
-      std::istringstream ss(line);
-      for (std::string w; ss >> w;) words_.push_back(w);
-      if (!words_.empty()) return true;
-    }
-    return false;
-  }
-  void expect(const std::string& key) {
-    if (!next()) fail("unexpected end of file, expected '" + key + "'");
-    if (words_[0] != key) fail("expected '" + key + "', got '" + words_[0] + "'");
-    pos_ = 1;
-  }
-  const std::string& key() const { return words_[0]; }
-  void skip_key() { pos_ = 1; }
-  std::size_t left() const { return words_.size() - pos_; }
-  std::string word(const char* what) {
-    if (pos_ >= words_.size()) fail(std::string("missing ") + what);
-    return words_[pos_++];
-  }
-  double number(const char* what, bool finite = true) {
-    const std::string w = word(what);
-    char* end = nullptr;
-    errno = 0;
-    const double v = std::strtod(w.c_str(), &end);
-    if (end == w.c_str() || *end != '\0' || (finite && !std::isfinite(v)))
-      fail(std::string(what) + ": '" + w + "' is not a finite number");
-    return v;
-  }
-  long integer(const char* what, long lo, long hi) {
-    const std::string w = word(what);
-    char* end = nullptr;
-    const long v = std::strtol(w.c_str(), &end, 10);
-    if (end == w.c_str() || *end != '\0' || v < lo || v > hi)
-      fail(std::string(what) + ": '" + w + "' is not an integer in [" + std::to_string(lo) + ", " +
-           std::to_string(hi) + "]");
-    return v;
-  }
-  void done() {
-    if (pos_ != words_.size()) fail("unexpected extra value '" + words_[pos_] + "'");
-  }
-  [[noreturn]] void fail(const std::string& msg) const {
-    throw ResourceError(path_ + ", line " + std::to_string(lineno_) + ": " + msg);
-  }
-
- private:
-  std::string path_, text_;
-  std::istringstream in_;
-  std::vector<std::string> words_;
-  std::size_t pos_ = 0;
-  long lineno_ = 0;
+/// The one tokenizer (riapc/text_reader.hpp) over a whole resource file.
+struct Lines : riapc::TextReader<ResourceError> {
+  explicit Lines(const std::string& path) : riapc::TextReader<ResourceError>(read_file(path), display_name(path)) {}
 };
+
+using riapc::clip_text;
 
 std::string percent_decode(const std::string& s) {
   if (s == "%") return "";  // the empty string (native_build._enc)
@@ -116,10 +70,10 @@ std::vector<std::string> split(const std::string& s, char sep) {
 
 std::string read_file(const std::string& path) {
   std::ifstream f(path, std::ios::binary);
-  if (!f) throw ResourceError(path + ": cannot be opened (missing from the FMU's resources/ folder?)");
+  if (!f) throw ResourceError(display_name(path) + ": cannot be opened (missing from the FMU's resources/ folder?)");
   std::ostringstream ss;
   ss << f.rdbuf();
-  if (f.bad()) throw ResourceError(path + ": read error");
+  if (f.bad()) throw ResourceError(display_name(path) + ": read error");
   return ss.str();
 }
 
@@ -130,7 +84,7 @@ std::string uri_to_path(const char* uri) {
     s = s.substr(5);
     if (s.rfind("///", 0) == 0) s = s.substr(2);            // file:///path
     else if (s.rfind("//localhost/", 0) == 0) s = s.substr(11);  // file://localhost/path
-    else if (s.rfind("//", 0) == 0) throw ResourceError("fmuResourceLocation '" + std::string(uri) + "': remote hosts are not supported");
+    else if (s.rfind("//", 0) == 0) throw ResourceError("fmuResourceLocation '" + clip_text(uri) + "': remote hosts are not supported");
     s = percent_decode(s);
   }
   while (s.size() > 1 && s.back() == '/') s.pop_back();
@@ -219,6 +173,7 @@ VariableMap read_variables(const std::string& path) {
     if (r.key() == "end") break;
     if (r.key() != "var") r.fail("expected 'var' or 'end', got '" + r.key() + "'");
     r.skip_key();
+    if (m.vars.size() >= 1000000) r.fail("more than 1000000 variables");
     ScalarVar v;
     v.vr = static_cast<unsigned>(r.integer("value reference", 0, 1L << 30));
     v.name = r.word("name");
@@ -240,37 +195,38 @@ VariableMap read_variables(const std::string& path) {
     const std::string start = percent_decode(r.word("start"));
     switch (v.type) {
       case Type::Real: {
-        char* end = nullptr;
-        v.start_real = std::strtod(start.c_str(), &end);
-        if (end == start.c_str() || *end != '\0' || !std::isfinite(v.start_real))
-          r.fail(v.name + ": start '" + start + "' is not a finite number");
+        if (!Lines::parse_double(start, v.start_real) || !std::isfinite(v.start_real))
+          r.fail(v.name + ": start '" + clip_text(start, 80) + "' is not a finite number");
         break;
       }
       case Type::Integer: {
-        char* end = nullptr;
-        const long x = std::strtol(start.c_str(), &end, 10);
-        if (end == start.c_str() || *end != '\0' || x < -2147483647L || x > 2147483647L)
-          r.fail(v.name + ": start '" + start + "' is not an Integer");
+        long long x = 0;
+        const auto res = std::from_chars(start.data(), start.data() + start.size(), x);
+        if (res.ec != std::errc() || res.ptr != start.data() + start.size() || x < -2147483648LL || x > 2147483647LL)
+          r.fail(v.name + ": start '" + clip_text(start, 80) + "' is not an Integer");
         v.start_int = static_cast<int>(x);
         break;
       }
       case Type::Boolean:
-        if (start != "true" && start != "false") r.fail(v.name + ": start '" + start + "' is not true or false");
+        if (start != "true" && start != "false") r.fail(v.name + ": start '" + clip_text(start, 80) + "' is not true or false");
         v.start_bool = start == "true";
         break;
       case Type::String:
         v.start_string = start;
         break;
     }
-    const std::string low = r.word("low"), high = r.word("high");
-    if (low != "-") {
-      v.has_low = true;
-      v.low = std::strtod(low.c_str(), nullptr);
-    }
-    if (high != "-") {
-      v.has_high = true;
-      v.high = std::strtod(high.c_str(), nullptr);
-    }
+    // "-" = no bound, else a finite number
+    auto bound = [&](const char* what, bool& has, double& x) {
+      if (r.left() > 0 && r.words()[r.words().size() - r.left()] == "-") {
+        r.word(what);
+        return;
+      }
+      has = true;
+      x = r.number(v.name + ": " + what);
+    };
+    bound("low", v.has_low, v.low);
+    bound("high", v.has_high, v.high);
+    if (v.has_low && v.has_high && !(v.low <= v.high)) r.fail(v.name + ": low > high");
     v.low_open = r.integer("low_open", 0, 1) == 1;
     const std::string unit = r.word("unit");
     v.unit = unit == "-" ? "" : percent_decode(unit);
@@ -318,7 +274,7 @@ PlantConstants read_plant_constants(const std::string& path, int n) {
     else if (key == "friction_viscous") { vec(c.viscous, "friction_viscous"); fv = true; }
     else if (key == "friction_coulomb_pos") { vec(c.coulomb_pos, "friction_coulomb_pos"); fp = true; }
     else if (key == "friction_coulomb_neg") { vec(c.coulomb_neg, "friction_coulomb_neg"); fn = true; }
-    else r.fail("unknown key '" + key + "'");
+    else r.fail("unknown key '" + clip_text(key, 80) + "'");
     r.done();
   }
   if (!(c.coulomb_band >= 0.0)) r.fail("coulomb_band must be >= 0");
@@ -341,6 +297,8 @@ ReferenceFile read_reference(const std::string& path) {
   r.expect("samples");
   ref->n_samples = static_cast<int>(r.integer("samples", 1, 100000000L));
   r.done();
+  // Before allocating: every sample is a line "row" + 4 n numbers, at least 4 + 8 n bytes.
+  r.check_count(ref->n_samples, 4 + 8 * static_cast<std::size_t>(ref->n), "samples");
   r.expect("h");
   ref->h = r.number("h");
   if (!(ref->h > 0.0)) r.fail("h must be > 0");

@@ -1,6 +1,7 @@
 // The FMI 2.0 Co-Simulation life cycle of both native FMUs (see slave.hpp).
 #include "slave.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 
@@ -10,13 +11,72 @@ const char* mode_name(Mode m) {
   switch (m) {
     case Mode::instantiated: return "instantiated";
     case Mode::initialization: return "initializationMode";
-    case Mode::stepping: return "slaveInitialized (stepping)";
+    case Mode::stepping: return "stepComplete";
     case Mode::terminated: return "terminated";
   }
   return "?";
 }
 
 namespace {
+
+// ------------------------------------------------------------------ the state machine
+// FMI 2.0 Co-Simulation (section 4.2.4, the table of the calling sequence), one mask per function:
+// the states in which the call is allowed, as the Reference FMUs' fmi2Functions.c does.  Every
+// call through the C API (fmi2_api.cpp) is checked against this table first; a call outside its
+// mask is fmi2Error with a message and changes nothing.
+constexpr unsigned I = static_cast<unsigned>(Mode::instantiated), N = static_cast<unsigned>(Mode::initialization),
+                   S = static_cast<unsigned>(Mode::stepping), T = static_cast<unsigned>(Mode::terminated);
+struct CallRow {
+  Call call;
+  const char* name;
+  unsigned mask;
+};
+constexpr CallRow kCalls[] = {
+    {Call::SetDebugLogging, "fmi2SetDebugLogging", I | N | S | T},
+    {Call::SetupExperiment, "fmi2SetupExperiment", I},
+    {Call::EnterInitializationMode, "fmi2EnterInitializationMode", I},
+    {Call::ExitInitializationMode, "fmi2ExitInitializationMode", N},
+    {Call::Terminate, "fmi2Terminate", S},  // not from initializationMode (FMI 2.0; the Reference FMUs)
+    {Call::Reset, "fmi2Reset", I | N | S | T},
+    {Call::GetReal, "fmi2GetReal", N | S | T},
+    {Call::GetInteger, "fmi2GetInteger", N | S | T},
+    {Call::GetBoolean, "fmi2GetBoolean", N | S | T},
+    {Call::GetString, "fmi2GetString", N | S | T},
+    {Call::SetReal, "fmi2SetReal", I | N | S},  // which variables in which state: Slave::check_set
+    {Call::SetInteger, "fmi2SetInteger", I | N | S},
+    {Call::SetBoolean, "fmi2SetBoolean", I | N | S},
+    {Call::SetString, "fmi2SetString", I | N | S},
+    {Call::GetFMUstate, "fmi2GetFMUstate", I | N | S | T},
+    {Call::SetFMUstate, "fmi2SetFMUstate", I | N | S | T},
+    {Call::FreeFMUstate, "fmi2FreeFMUstate", I | N | S | T},
+    {Call::SerializedFMUstateSize, "fmi2SerializedFMUstateSize", I | N | S | T},
+    {Call::SerializeFMUstate, "fmi2SerializeFMUstate", I | N | S | T},
+    {Call::DeSerializeFMUstate, "fmi2DeSerializeFMUstate", I | N | S | T},
+    {Call::GetDirectionalDerivative, "fmi2GetDirectionalDerivative", N | S | T},
+    {Call::SetRealInputDerivatives, "fmi2SetRealInputDerivatives", I | N | S},
+    {Call::GetRealOutputDerivatives, "fmi2GetRealOutputDerivatives", S | T},
+    {Call::DoStep, "fmi2DoStep", S},
+    {Call::CancelStep, "fmi2CancelStep", I | N | S | T},  // answers fmi2Error itself: there is never a pending step
+    {Call::GetStatus, "fmi2GetStatus", S | T},
+    {Call::GetRealStatus, "fmi2GetRealStatus", S | T},
+    {Call::GetIntegerStatus, "fmi2GetIntegerStatus", S | T},
+    {Call::GetBooleanStatus, "fmi2GetBooleanStatus", S | T},
+    {Call::GetStringStatus, "fmi2GetStringStatus", S | T},
+    {Call::FreeInstance, "fmi2FreeInstance", I | N | S | T},
+};
+
+const CallRow& row(Call c) {
+  for (const CallRow& r : kCalls)
+    if (r.call == c) return r;
+  return kCalls[0];  // unreachable: every Call has a row
+}
+
+std::string modes_of(unsigned mask) {
+  std::string out;
+  for (Mode m : {Mode::instantiated, Mode::initialization, Mode::stepping, Mode::terminated})
+    if (mask & static_cast<unsigned>(m)) out += (out.empty() ? "" : ", ") + std::string(mode_name(m));
+  return out.empty() ? "none" : out;
+}
 
 const char* type_name(Type t) {
   switch (t) {
@@ -41,10 +101,10 @@ std::string fmt_g(double x) {
 std::string value_repr(const ScalarVar& v, const Values& vals) {
   const auto slot = static_cast<std::size_t>(v.slot);
   switch (v.type) {
-    case Type::Real: return repr(vals.r[slot]);
+    case Type::Real: return num(vals.r[slot]);
     case Type::Integer: return std::to_string(vals.i[slot]);
     case Type::Boolean: return vals.b[slot] ? "True" : "False";
-    case Type::String: return "'" + vals.s[slot] + "'";
+    case Type::String: return "'" + clip(vals.s[slot]) + "'";
   }
   return "?";
 }
@@ -53,9 +113,13 @@ std::string value_repr(const ScalarVar& v, const Values& vals) {
 
 }  // namespace
 
+const char* call_name(Call c) { return row(c).name; }
+
 Slave::Slave(std::string instance_name, const fmi2CallbackFunctions* cb, bool logging, std::shared_ptr<const VariableMap> vars)
-    : instance_(std::move(instance_name)), cb_(cb), logging_(logging), vars_(std::move(vars)) {
+    : instance_(clip(instance_name)), instance_name_(std::move(instance_name)), cb_(cb), logging_(logging), vars_(std::move(vars)) {
   fill_starts();
+  for (const ScalarVar& v : vars_->vars)
+    if (v.type == Type::Real && v.causality == Causality::output) real_outputs_.push_back(&v);
 }
 
 void Slave::fill_starts() {
@@ -93,13 +157,17 @@ void Slave::log(fmi2Status status, const std::string& msg) const {
                                                  : "logAll";
   // The message is the format string (FMI 2.0), with every % doubled: a C logger (vprintf) and a
   // logger that takes the text as is (fmpy/ctypes cannot pass varargs) both show the words.
-  const std::string text = format_safe(instance_ + ": " + msg);
-  cb_->logger(cb_->componentEnvironment, instance_.c_str(), status, category, text.c_str());
+  // Every piece of host text in `msg` is clipped where it is inserted (clip); 4 kB is a net.
+  const std::string text = format_safe(riapc::clip_text(instance_ + ": " + msg, 4096));
+  cb_->logger(cb_->componentEnvironment, instance_name_.c_str(), status, category, text.c_str());
 }
 
-fmi2Status Slave::refuse_mode(const char* call) const {
-  std::string msg = std::string(call) + ": not allowed in mode " + mode_name(mode_);
-  if (mode_ == Mode::initialization && !init_error_.empty() && std::string(call) == "fmi2DoStep")
+fmi2Status Slave::allowed(Call call) const {
+  const CallRow& r = row(call);
+  if (r.mask & static_cast<unsigned>(mode_)) return fmi2OK;
+  std::string msg = std::string(r.name) + ": not allowed in state " + mode_name(mode_) + " (FMI 2.0 allows it in: " +
+                    modes_of(r.mask) + "); nothing was changed";
+  if (mode_ == Mode::initialization && !init_error_.empty() && call == Call::DoStep)
     msg += " (not initialised: " + init_error_ + ")";
   return fail(fmi2Error, msg);
 }
@@ -112,7 +180,7 @@ fmi2Status Slave::set_debug_logging(fmi2Boolean on, size_t n, const fmi2String c
     for (const char* c : kCategories) known = known || (categories[k] != nullptr && std::strcmp(categories[k], c) == 0);
     if (!known)
       return fail(fmi2Error, std::string("fmi2SetDebugLogging: unknown log category '") +
-                                 (categories[k] ? categories[k] : "(null)") +
+                                 (categories[k] ? clip(categories[k]) : "(null)") +
                                  "' (known: logStatusWarning, logStatusDiscard, logStatusError, logStatusFatal, logAll)");
   }
   logging_ = on != fmi2False;
@@ -120,24 +188,21 @@ fmi2Status Slave::set_debug_logging(fmi2Boolean on, size_t n, const fmi2String c
 }
 
 fmi2Status Slave::setup_experiment(fmi2Boolean, fmi2Real, fmi2Real start, fmi2Boolean stop_defined, fmi2Real stop) {
-  if (mode_ != Mode::instantiated) return refuse_mode("fmi2SetupExperiment");
-  if (!std::isfinite(start)) return fail(fmi2Error, "fmi2SetupExperiment: startTime = " + repr(start) + " is not finite");
+  if (!std::isfinite(start)) return fail(fmi2Error, "fmi2SetupExperiment: startTime = " + num(start) + " is not finite");
   if (stop_defined && !(stop >= start))
-    return fail(fmi2Error, "fmi2SetupExperiment: stopTime = " + repr(stop) + " is before startTime = " + repr(start));
+    return fail(fmi2Error, "fmi2SetupExperiment: stopTime = " + num(stop) + " is before startTime = " + num(start));
   start_time_ = start;
   last_step_end_ = start;
   return fmi2OK;
 }
 
 fmi2Status Slave::enter_initialization_mode() {
-  if (mode_ != Mode::instantiated) return refuse_mode("fmi2EnterInitializationMode");
   mode_ = Mode::initialization;
   on_enter_init();
   return fmi2OK;
 }
 
 fmi2Status Slave::exit_initialization_mode() {
-  if (mode_ != Mode::initialization) return refuse_mode("fmi2ExitInitializationMode");
   std::string msg = check_parameters();
   if (msg.empty()) msg = on_exit_init();
   if (!msg.empty()) {
@@ -152,7 +217,6 @@ fmi2Status Slave::exit_initialization_mode() {
 }
 
 fmi2Status Slave::terminate() {
-  if (mode_ != Mode::stepping && mode_ != Mode::initialization) return refuse_mode("fmi2Terminate");
   mode_ = Mode::terminated;
   return fmi2OK;
 }
@@ -168,11 +232,30 @@ fmi2Status Slave::reset() {
 }
 
 fmi2Status Slave::do_step(fmi2Real t, fmi2Real h, fmi2Boolean) {
-  if (mode_ != Mode::stepping) return refuse_mode("fmi2DoStep");
   if (!std::isfinite(t))
-    return fail(fmi2Discard, "do_step: currentCommunicationPoint = " + repr(t) + " is not finite; step discarded");
-  const std::string msg = on_step(t, h);
-  if (!msg.empty()) return fail(fmi2Discard, msg);
+    return fail(fmi2Error, "fmi2DoStep: currentCommunicationPoint = " + num(t) + " is not finite; nothing was changed");
+  // A step starts where the last one ended (or at the start time), FMI 2.0 section 4.2.2.  Hosts
+  // compute t differently (t += h, t = t0 + k h, integer nanoseconds as libcosim does); each
+  // differs from our t_prev + h by a few ulp of t, and never accumulates, since every step is
+  // compared with the host's own previous t.  1024 ulp of t plus 1e-9 of the step is far above
+  // that noise and far below any real jump (half a step at 1 ms and |t| < 1e9 s: 2.3e-4 s < 5e-4 s).
+  const double tol = 1024.0 * 2.220446049250313e-16 * std::max(std::abs(t), std::abs(last_step_end_)) +
+                     (std::isfinite(h) ? 1e-9 * std::abs(h) : 0.0);
+  if (!(std::abs(t - last_step_end_) <= tol))
+    return fail(fmi2Error, "fmi2DoStep: currentCommunicationPoint = " + num(t) + " is not where the last step ended (" +
+                               num(last_step_end_) + "; differs by " + num(t - last_step_end_) + " s); nothing was changed");
+  saved_r_ = v_.r;  // assignment into the kept buffers: no allocation per step
+  saved_b_ = v_.b;
+  std::string msg = on_step(t, h);
+  if (msg.empty()) {
+    msg = check_outputs(t);  // every Real output finite and within its table bound, or nothing is published
+    if (!msg.empty()) on_undo_step();
+  }
+  if (!msg.empty()) {
+    v_.r = saved_r_;
+    v_.b = saved_b_;
+    return fail(fmi2Discard, "fmi2DoStep: " + msg);
+  }
   last_step_end_ = t + h;
   return fmi2OK;
 }
@@ -232,13 +315,13 @@ fmi2Status Slave::check_set(const ScalarVar* v, const char* call) const {
   return fmi2OK;
 }
 
-#define RIAPC_GET(NAME, FMITYPE, TYPE, EXPR)                                                   \
+#define RIAPC_GET(NAME, CALL, FMITYPE, TYPE, EXPR)                                                \
   fmi2Status Slave::NAME(const fmi2ValueReference vr[], size_t n, FMITYPE value[]) {           \
     if (n == 0) return fmi2OK;                                                                 \
-    if (vr == nullptr || value == nullptr) return fail(fmi2Error, #NAME ": NULL array");       \
+    if (vr == nullptr || value == nullptr) return fail(fmi2Error, std::string(CALL) + ": NULL array"); \
     fmi2Status st = fmi2OK;                                                                    \
     for (size_t k = 0; k < n; ++k) {                                                           \
-      const ScalarVar* v = lookup(vr[k], TYPE, "fmi2" #NAME, st);                              \
+      const ScalarVar* v = lookup(vr[k], TYPE, CALL, st);                                      \
       if (v == nullptr) return st;                                                             \
       const auto slot = static_cast<std::size_t>(v->slot);                                     \
       value[k] = EXPR;                                                                         \
@@ -246,22 +329,22 @@ fmi2Status Slave::check_set(const ScalarVar* v, const char* call) const {
     return fmi2OK;                                                                             \
   }
 
-RIAPC_GET(get_real, fmi2Real, Type::Real, v_.r[slot])
-RIAPC_GET(get_integer, fmi2Integer, Type::Integer, v_.i[slot])
-RIAPC_GET(get_boolean, fmi2Boolean, Type::Boolean, v_.b[slot] ? fmi2True : fmi2False)
-RIAPC_GET(get_string, fmi2String, Type::String, v_.s[slot].c_str())
+RIAPC_GET(get_real, "fmi2GetReal", fmi2Real, Type::Real, v_.r[slot])
+RIAPC_GET(get_integer, "fmi2GetInteger", fmi2Integer, Type::Integer, v_.i[slot])
+RIAPC_GET(get_boolean, "fmi2GetBoolean", fmi2Boolean, Type::Boolean, v_.b[slot] ? fmi2True : fmi2False)
+RIAPC_GET(get_string, "fmi2GetString", fmi2String, Type::String, v_.s[slot].c_str())
 #undef RIAPC_GET
 
 // All-or-nothing: every value reference is checked before any value is stored.
-#define RIAPC_SET(NAME, FMITYPE, TYPE, STORE)                                                  \
+#define RIAPC_SET(NAME, CALL, FMITYPE, TYPE, STORE)                                               \
   fmi2Status Slave::NAME(const fmi2ValueReference vr[], size_t n, const FMITYPE value[]) {     \
     if (n == 0) return fmi2OK;                                                                 \
-    if (vr == nullptr || value == nullptr) return fail(fmi2Error, #NAME ": NULL array");       \
+    if (vr == nullptr || value == nullptr) return fail(fmi2Error, std::string(CALL) + ": NULL array"); \
     fmi2Status st = fmi2OK;                                                                    \
     for (size_t k = 0; k < n; ++k) {                                                           \
-      const ScalarVar* v = lookup(vr[k], TYPE, "fmi2" #NAME, st);                              \
+      const ScalarVar* v = lookup(vr[k], TYPE, CALL, st);                                      \
       if (v == nullptr) return st;                                                             \
-      if ((st = check_set(v, "fmi2" #NAME)) != fmi2OK) return st;                              \
+      if ((st = check_set(v, CALL)) != fmi2OK) return st;                                      \
     }                                                                                          \
     for (size_t k = 0; k < n; ++k) {                                                           \
       const ScalarVar* v = &vars_->vars[static_cast<std::size_t>(vars_->by_vr.at(vr[k]))];     \
@@ -271,14 +354,14 @@ RIAPC_GET(get_string, fmi2String, Type::String, v_.s[slot].c_str())
     return fmi2OK;                                                                             \
   }
 
-RIAPC_SET(set_real, fmi2Real, Type::Real, v_.r[slot] = value[k])
-RIAPC_SET(set_integer, fmi2Integer, Type::Integer, v_.i[slot] = value[k])
-RIAPC_SET(set_boolean, fmi2Boolean, Type::Boolean, v_.b[slot] = value[k] != fmi2False ? 1 : 0)
+RIAPC_SET(set_real, "fmi2SetReal", fmi2Real, Type::Real, v_.r[slot] = value[k])
+RIAPC_SET(set_integer, "fmi2SetInteger", fmi2Integer, Type::Integer, v_.i[slot] = value[k])
+RIAPC_SET(set_boolean, "fmi2SetBoolean", fmi2Boolean, Type::Boolean, v_.b[slot] = value[k] != fmi2False ? 1 : 0)
 #undef RIAPC_SET
 
 fmi2Status Slave::set_string(const fmi2ValueReference vr[], size_t n, const fmi2String value[]) {
   if (n == 0) return fmi2OK;
-  if (vr == nullptr || value == nullptr) return fail(fmi2Error, "set_string: NULL array");
+  if (vr == nullptr || value == nullptr) return fail(fmi2Error, "fmi2SetString: NULL array");
   fmi2Status st = fmi2OK;
   for (size_t k = 0; k < n; ++k) {
     const ScalarVar* v = lookup(vr[k], Type::String, "fmi2SetString", st);
@@ -301,7 +384,7 @@ std::string Slave::check_parameters() const {
     double x = 0.0;
     if (v.type == Type::Real) {
       x = v_.r[slot];
-      if (!std::isfinite(x)) return "parameter " + v.name + " = " + repr(x) + " must be finite";
+      if (!std::isfinite(x)) return "parameter " + v.name + " = " + num(x) + " must be finite";
     } else if (v.type == Type::Integer) {
       x = v_.i[slot];
     } else if (v.type == Type::Boolean) {
@@ -338,11 +421,22 @@ std::string Slave::check_inputs(const std::vector<const std::vector<const Scalar
     for (const ScalarVar* v : *list) {
       const double x = v_.r[static_cast<std::size_t>(v->slot)];
       if (!std::isfinite(x))
-        return "input " + v->name + " = " + repr(x) + " at t = " + repr(t) + " is not finite; step discarded";
+        return "input " + v->name + " = " + num(x) + " at t = " + num(t) + " is not finite; step discarded";
       if (v->has_high && std::abs(x) > v->high)
-        return "input " + v->name + " = " + repr(x) + " at t = " + repr(t) + " exceeds +-" + fmt_g(v->high) + " " +
+        return "input " + v->name + " = " + num(x) + " at t = " + num(t) + " exceeds +-" + fmt_g(v->high) + " " +
                v->unit + "; step discarded";
     }
+  }
+  return "";
+}
+
+std::string Slave::check_outputs(double t) const {
+  for (const ScalarVar* v : real_outputs_) {
+    const double x = v_.r[static_cast<std::size_t>(v->slot)];
+    if (!std::isfinite(x)) return "output " + v->name + " = " + num(x) + " at t = " + num(t) + " is not finite; step discarded";
+    if (v->has_high && std::abs(x) > v->high)
+      return "output " + v->name + " = " + num(x) + " at t = " + num(t) + " exceeds its bound +-" + fmt_g(v->high) +
+             (v->unit.empty() ? "" : " " + v->unit) + "; step discarded";
   }
   return "";
 }

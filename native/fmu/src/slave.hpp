@@ -11,6 +11,7 @@
 
 #include <cstdint>
 #include <cstring>
+#include <map>
 #include <memory>
 #include <stdexcept>
 #include <string>
@@ -18,6 +19,7 @@
 
 #include "fmi2Functions.h"
 #include "resources.hpp"
+#include "riapc/text_reader.hpp"
 
 namespace riapc_fmu {
 
@@ -81,8 +83,27 @@ class Reader {
 /// `text` as a printf format that prints `text` (every % doubled).
 std::string format_safe(const std::string& text);
 
-enum class Mode { instantiated, initialization, stepping, terminated };
+/// A number in a message: <= 12 significant digits (riapc::format_number, "%.12g").
+inline std::string num(double x) { return riapc::format_number(x); }
+/// Host text in a message: at most 200 bytes, longer text cut and marked with its length.
+inline std::string clip(const std::string& text) { return riapc::clip_text(text, 200); }
+
+/// The FMI 2.0 Co-Simulation states this FMU can be in, one bit each (the masks of kCalls).
+/// stepFailed / stepCanceled / error do not occur: a refused step or call leaves the instance
+/// in the state it was in (docs/native_fmu.md), and fmi2DoStep never returns fmi2Pending.
+enum class Mode : unsigned { instantiated = 1u, initialization = 2u, stepping = 4u, terminated = 8u };
 const char* mode_name(Mode m);
+
+/// Every FMI function that takes an instance (the rows of the state-machine table kCalls, slave.cpp).
+enum class Call {
+  SetDebugLogging, SetupExperiment, EnterInitializationMode, ExitInitializationMode, Terminate, Reset,
+  GetReal, GetInteger, GetBoolean, GetString, SetReal, SetInteger, SetBoolean, SetString,
+  GetFMUstate, SetFMUstate, FreeFMUstate, SerializedFMUstateSize, SerializeFMUstate, DeSerializeFMUstate,
+  GetDirectionalDerivative, SetRealInputDerivatives, GetRealOutputDerivatives, DoStep, CancelStep,
+  GetStatus, GetRealStatus, GetIntegerStatus, GetBooleanStatus, GetStringStatus, FreeInstance,
+};
+/// "fmi2DoStep".
+const char* call_name(Call c);
 
 /// The host-visible value store (one array per FMI type, slots from the variable map).
 struct Values {
@@ -93,10 +114,9 @@ struct Values {
   bool operator==(const Values& o) const { return r.size() == o.r.size() && std::memcmp(r.data(), o.r.data(), r.size() * sizeof(double)) == 0 && i == o.i && b == o.b && s == o.s; }
 };
 
-/// A complete FMU state (fmi2FMUstate points to one).
+/// A complete FMU state (fmi2FMUstate points to one, owned by the instance that handed it out:
+/// Slave::states_; a pointer the instance does not hold is refused without being dereferenced).
 struct Snapshot {
-  static constexpr std::uint64_t kTag = 0x7269617063534e50ULL;  // "riapcSNP": refuses another FMU's pointer
-  std::uint64_t tag = kTag;
   std::string model;  // modelIdentifier + guid: a state of another FMU is refused
   Mode mode = Mode::instantiated;
   double start_time = 0.0;
@@ -108,7 +128,7 @@ struct Snapshot {
 class Slave {
  public:
   Slave(std::string instance_name, const fmi2CallbackFunctions* cb, bool logging, std::shared_ptr<const VariableMap> vars);
-  virtual ~Slave() = default;
+  virtual ~Slave() = default;  // frees every state still held (states_)
   Slave(const Slave&) = delete;
   Slave& operator=(const Slave&) = delete;
 
@@ -144,6 +164,11 @@ class Slave {
   fmi2Status get_boolean_status(const fmi2StatusKind s, fmi2Boolean* value);
   fmi2Status get_string_status(const fmi2StatusKind s, fmi2String* value);
 
+  /// fmi2OK when `call` is allowed in the current state (kCalls), else fmi2Error with a message.
+  fmi2Status allowed(Call call) const;
+  /// Number of FMU states this instance holds (handed out and not freed).
+  std::size_t states_held() const { return states_.size(); }
+
   /// Log through the host (every error and discard; info only with logging on).
   void log(fmi2Status status, const std::string& msg) const;
   /// Log and return `status` (never fmi2Fatal).
@@ -158,14 +183,16 @@ class Slave {
   virtual std::string on_exit_init() = 0;
   /// One step; "" on success, else why it was refused (the model's state is unchanged).
   virtual std::string on_step(double t, double h) = 0;
+  /// Undo the last successful on_step (its outputs failed check_outputs): the model as before it.
+  virtual void on_undo_step() = 0;
   virtual void on_enter_init() {}
   /// fmi2Reset: drop what the steps changed (the built model may be kept for the same parameters).
   virtual void on_reset() = 0;
-  /// The model's part of the FMU state.
+  /// The model's part of the FMU state (called only once initialised: stepComplete or terminated).
   virtual void save_model(Writer& w) const = 0;
-  /// Restore it; the parameter values in `values()` are already those of the state.  Throws
-  /// (BlobError, std::runtime_error) without changing the model when it cannot.
-  virtual void load_model(Reader& r, bool initialised) = 0;
+  /// Restore it (into an initialised instance); the parameter values in `values()` are already
+  /// those of the state.  Throws (BlobError, std::runtime_error) without changing the model when it cannot.
+  virtual void load_model(Reader& r) = 0;
 
   // ---------------------------------------------------------------- helpers for the models
   const VariableMap& vars() const { return *vars_; }
@@ -182,16 +209,21 @@ class Slave {
   /// The first input of `bases` that is not finite or exceeds its table scale, "" if none
   /// (riapc.fmi.slave.TableSlave._check_inputs).
   std::string check_inputs(const std::vector<const std::vector<const ScalarVar*>*>& inputs, double t) const;
+  /// The first Real output that is not finite or exceeds its table bound (|x| <= high), "" if none.
+  std::string check_outputs(double t) const;
   /// A key of every parameter value (rebuild the model only when it changes).
   std::string parameter_key() const;
 
-  std::string instance_;
+  std::string instance_;  // clipped to 200 bytes for messages (the host's text)
+  std::string instance_name_;  // as the host gave it: the logger's instanceName argument
 
  private:
   const ScalarVar* lookup(fmi2ValueReference vr, Type want, const char* call, fmi2Status& st) const;
   fmi2Status check_set(const ScalarVar* v, const char* call) const;
-  fmi2Status refuse_mode(const char* call) const;
   void fill_starts();
+  /// The state `p` if this instance handed it out (never dereferences `p` otherwise), else nullptr.
+  Snapshot* held(const void* p) const;
+  std::vector<std::uint8_t> encode(const Snapshot& s) const;
 
   const fmi2CallbackFunctions* cb_;
   bool logging_;
@@ -201,6 +233,10 @@ class Slave {
   double start_time_ = 0.0;
   std::string init_error_ = "fmi2ExitInitializationMode has not been called";
   double last_step_end_ = 0.0;
+  std::map<const void*, std::unique_ptr<Snapshot>> states_;  // the states this instance handed out
+  std::vector<const ScalarVar*> real_outputs_;  // checked after every step (check_outputs)
+  std::vector<double> saved_r_;                  // the Real and Boolean values before a step
+  std::vector<char> saved_b_;
 };
 
 /// What both binaries' create_slave do: read resources/ with `load(dir)` (returning resources with
@@ -213,11 +249,11 @@ std::unique_ptr<Slave> create_checked(const std::string& instance, const std::st
     const std::string dir = uri_to_path(resources.c_str());
     auto res = load(dir);
     if (guid == nullptr || res->vars->guid != guid)
-      throw ResourceError(std::string("fmuGUID '") + (guid ? guid : "(null)") + "' is not this FMU's '" + res->vars->guid +
+      throw ResourceError(std::string("fmuGUID '") + (guid ? clip(guid) : "(null)") + "' is not this FMU's '" + res->vars->guid +
                           "' (modelDescription.xml and resources/ of different builds)");
     return std::make_unique<S>(instance, cb, logging, res);
   } catch (const std::exception& e) {
-    error = std::string("cannot read the FMU's resources: ") + e.what();
+    error = "cannot read the FMU's resources (fmuResourceLocation '" + clip(resources) + "'): " + e.what();
   }
   return nullptr;
 }
