@@ -1,12 +1,16 @@
-"""Hypothesis fuzz suite (issue 11 item 9): random sequences of FMI calls on both FMUs through fmpy.
+"""Hypothesis fuzz suite (issue 11 item 9, issue 18): random sequences of FMI calls on the four FMUs
+(pythonfmu and native controller and plant) through fmpy.
 
 Each example resets one long-lived instance of the FMU (``fmi2Reset``) and makes up to
 :data:`MAX_CALLS` random calls: get/set of random value references (valid or not) with random
 values (NaN, inf, huge, wrong types), ``fmi2DoStep`` with random communication points and sizes,
 get/set/serialize/deserialize of states (taken earlier in the sequence, of the other FMU, or
 mutated: a flipped byte, truncated, random bytes, or well-formed JSON with a random field
-replaced), setupExperiment, enter/exit initialisation, reset and terminate, in random order, and
-the shortcut "initialise with the defaults" so that many sequences step.
+replaced; for the native FMUs, whose blobs are binary with a CRC-64: a byte changed and the
+checksum recomputed, so that only the content is wrong), fmi2SetFMUstate with a state pointer of
+the other FMU, setupExperiment, enter/exit initialisation, reset and terminate, in random order, and
+the shortcut "initialise with the defaults" so that many sequences step.  Communication points are
+random (mostly where the last step ended, else anywhere: the native FMUs refuse those).
 
 Invariants, checked after every call:
 
@@ -25,6 +29,7 @@ run is printed (``pytest -s -m fuzz tests/test_fuzz_fmu.py``) and recorded in ``
 
 from __future__ import annotations
 
+import ctypes
 import json
 import math
 import os
@@ -38,10 +43,11 @@ from fmpy.fmi1 import FMICallException
 from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
 
-from riapc.fmi import slave
+from riapc.errors import FmuBuildError
+from riapc.fmi import native_build, slave
 from riapc.fmi.cosim import FmiCallError, FmuInstance
 
-pytestmark = pytest.mark.fuzz
+pytestmark = [pytest.mark.fuzz, pytest.mark.fmu]  # fmu: the targets build FMUs (getfixturevalue hides it from conftest)
 
 #: Examples per FMU (each up to MAX_CALLS calls).
 EXAMPLES = int(os.environ.get("RIAPC_FUZZ_EXAMPLES", "200"))
@@ -76,6 +82,7 @@ call = st.one_of(
     st.tuples(st.just("get_state")),
     st.tuples(st.just("set_state"), st.sampled_from(["pool", "fresh", "other", "flip", "truncate", "random", "json", "empty"]),
               st.integers(0, 10**9), st.integers(0, 10**9)),
+    st.tuples(st.just("foreign_pointer")),
     st.tuples(st.just("reset")),
     st.tuples(st.just("terminate")),
 )  # fmt: skip
@@ -91,6 +98,8 @@ class Target:
     inputs: dict[str, np.ndarray]
     other_state: bytes
     stepping_state: bytes
+    other: FmuInstance | None = None  # an instance of the other FMU, kept open (native: its state pointers)
+    native: bool = False
     counts: dict[str, int] = field(default_factory=dict)
 
 
@@ -115,7 +124,7 @@ def _init_and_step(inst: FmuInstance, inputs: dict[str, np.ndarray]) -> list[flo
     return list(inst.fmu.getReal(_real_outputs(inst)))
 
 
-def _make_target(fmu, other_fmu, tmp) -> Target:
+def _make_target(fmu, other_fmu, tmp, native: bool = False) -> Target:
     inst = FmuInstance(fmu, "fuzz", tmp / "f")
     fresh = inst.get_state()
     inputs = _default_inputs(inst)
@@ -123,28 +132,68 @@ def _make_target(fmu, other_fmu, tmp) -> Target:
     stepping = inst.get_state()
     inst.reset()
     other = FmuInstance(other_fmu, "fuzz_other", tmp / "o")
-    try:
-        other.initialize(0.0)
-        other_state = other.get_state()
-    finally:
+    other.initialize(0.0)
+    other_state = other.get_state()
+    if not native:
         other.close()
-    return Target(inst, fresh, fresh_out, inputs, other_state, stepping)
+    return Target(inst, fresh, fresh_out, inputs, other_state, stepping, other if native else None, native)
 
 
 @pytest.fixture(scope="module")
-def targets(controller_fmu, plant_fmu, tmp_path_factory):
+def targets(request, tmp_path_factory):
+    """The pythonfmu pair (built on first use) and the native pair (skipped when not built)."""
     tmp = tmp_path_factory.mktemp("fuzz")
-    out = {"controller": _make_target(controller_fmu, plant_fmu, tmp / "c"), "plant": _make_target(plant_fmu, controller_fmu, tmp / "p")}
-    yield out
+    out: dict[str, Target] = {}
+
+    def get(which: str) -> Target:
+        if which not in out:
+            if which.startswith("native"):
+                try:
+                    native_build.binaries_dir()
+                except FmuBuildError as exc:
+                    pytest.skip(f"native FMU binaries not built ({exc})")
+                c, p = native_build.build_all(tmp / "dist")
+                pair = (c, p) if which == "native_controller" else (p, c)
+                out[which] = _make_target(*pair, tmp / which, native=True)
+            else:
+                c, p = request.getfixturevalue("controller_fmu"), request.getfixturevalue("plant_fmu")
+                pair = (c, p) if which == "controller" else (p, c)
+                out[which] = _make_target(*pair, tmp / which)
+        return out[which]
+
+    yield get
     for t in out.values():
         t.inst.close()
+        if t.other is not None:
+            t.other.close()
     for name, t in out.items():
         print(f"fuzz {name}: {t.counts.get('examples', 0)} examples, {t.counts.get('calls', 0)} calls, "
               f"{t.counts.get('refused', 0)} refused, {t.counts.get('accepted_steps', 0)} accepted steps, "
               f"{t.counts.get('accepted_restores', 0)} accepted restores")
 
 
-def _mutate(blob: bytes, how: str, a: int, b: int) -> bytes:
+def _crc64_table() -> list[int]:
+    table = []
+    for i in range(256):
+        c = i
+        for _ in range(8):
+            c = (c >> 1) ^ 0xC96C5795D7870F42 if c & 1 else c >> 1
+        table.append(c)
+    return table
+
+
+_CRC64 = _crc64_table()
+
+
+def _crc64_xz(data: bytes) -> int:
+    """CRC-64/XZ, the checksum closing a native FMU's state blob (native/fmu/src/slave_state.cpp)."""
+    crc = 0xFFFFFFFFFFFFFFFF
+    for x in data:
+        crc = _CRC64[(crc ^ x) & 0xFF] ^ (crc >> 8)
+    return crc ^ 0xFFFFFFFFFFFFFFFF
+
+
+def _mutate(blob: bytes, how: str, a: int, b: int, native: bool = False) -> bytes:
     n = len(blob)
     if how == "flip":
         x = bytearray(blob)
@@ -156,6 +205,10 @@ def _mutate(blob: bytes, how: str, a: int, b: int) -> bytes:
         return random.Random(a).randbytes(b % 3000)
     if how == "empty":
         return b""
+    if native:  # a well-formed native blob: one byte after the header changed, the CRC-64 recomputed
+        body = bytearray(blob[:-8])
+        body[32 + a % (len(body) - 32)] ^= 1 + b % 255
+        return bytes(body) + _crc64_xz(bytes(body)).to_bytes(8, "little")
     # well-formed JSON, a random field replaced (the digest recomputed: only the content is wrong)
     d = json.loads(blob.partition(b"\n")[2])
     paths: list[tuple] = []
@@ -216,8 +269,22 @@ def _run_call(t: Target, c: tuple, pool: list[bytes], clock: list[float]) -> Non
     elif kind == "set_state":
         how = c[1]
         base = pool[c[2] % len(pool)] if pool else t.stepping_state
-        blob = {"pool": base, "fresh": t.fresh_state, "other": t.other_state}.get(how) or _mutate(base, how, c[2], c[3])
+        blob = {"pool": base, "fresh": t.fresh_state, "other": t.other_state}.get(how) or _mutate(base, how, c[2], c[3], t.native)
         inst.set_state(blob)
+        if t.native:  # continue from where the restored state's last step ended
+            try:
+                clock[0] = inst.fmu.getRealStatus(2)  # fmi2LastSuccessfulTime
+            except FMICallException:
+                pass
+    elif kind == "foreign_pointer" and t.other is not None:  # native: a state pointer of the other FMU's instance
+        st = ctypes.c_void_p()
+        t.other.raw("fmi2GetFMUstate")(t.other.fmu.component, ctypes.byref(st))
+        try:
+            status = inst.raw("fmi2SetFMUstate")(f.component, st)
+        finally:
+            t.other.raw("fmi2FreeFMUstate")(t.other.fmu.component, ctypes.byref(st))
+        assert status == 3, f"fmi2SetFMUstate with the other FMU's state pointer returned {status}"
+        raise FmiCallError("fmi2SetFMUstate", inst.name, 3, ["the other FMU's state refused"])
     elif kind == "reset":
         inst.reset()
         clock[0] = 0.0
@@ -273,11 +340,11 @@ FUZZ_SETTINGS = settings(max_examples=EXAMPLES, deadline=None, database=None,
                                                 HealthCheck.data_too_large])  # fmt: skip
 
 
-@pytest.mark.parametrize("which", ["controller", "plant"])
+@pytest.mark.parametrize("which", ["controller", "plant", "native_controller", "native_plant"])
 def test_random_fmi_call_sequences(targets, which):
-    t = targets[which]
+    t = targets(which)
 
-    @seed(11 if which == "controller" else 12)  # deterministic, a different stream per FMU
+    @seed({"controller": 11, "plant": 12, "native_controller": 13, "native_plant": 14}[which])  # a stream per FMU
     @FUZZ_SETTINGS
     @given(calls=sequences)
     def run(calls: list[tuple]) -> None:

@@ -335,3 +335,22 @@ def test_strict_resources_name_file_and_line(native: tuple[Path, Path], tmp_path
         FmuInstance(d, "broken")
     text = str(info.value)
     assert f"resources/{file}" in text and ", line " in text and needle in text, text
+
+
+def test_outputs_beyond_their_bound_are_discarded(native: tuple[Path, Path], pair) -> None:
+    """A first step with qd = 1e5 rad/s (within the input scale 1e6) gives |tau| ~ 5e11 N m, past tau's
+    bound 1e9: discarded (before issue 18 it was returned with fmi2OK); the plant driven past q's
+    bound 1e6 rad likewise."""
+    _, p = pair
+    with FmuInstance(native[0], "c0") as c:
+        c.initialize(0.0)
+        c.set("q", p.get("q"))
+        c.set("qd", np.full(6, 1e5))
+        before = c.get_state()
+        assert _step(c, 0.0) == DISCARD and "output tau[" in _last(c) and "exceeds its bound +-1e+09 N.m" in _last(c)
+        assert c.get_state() == before
+    p.set("tau", np.full(6, 9e5))
+    before = p.get_state()
+    assert _step(p, 5 * H, 10.0) == DISCARD and "output q" in _last(p) and "+-1e+06 rad" in _last(p), _last(p)
+    assert p.get_state() == before
+    assert _step(p, 5 * H, 0.01) == OK and np.all(np.abs(p.get("q_true")) < 1e6)
