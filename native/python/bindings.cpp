@@ -16,6 +16,47 @@
 namespace nb = nanobind;
 using namespace nb::literals;
 
+// ---------------------------------------------------------------- exit order (issue 18)
+// The C++ statics of this module (nanobind's registry of its internals among them) are destroyed
+// after the interpreter is finalised, never by exit() on its own.  A host that finalises Python from
+// its own exit handler (pythonfmu's PyState, destroyed by exit() in a C host) would otherwise run
+// Py_FinalizeEx after exit() had already destroyed them (they were registered later, so they run
+// first), and nanobind's Py_AtExit leak check would walk its destroyed std::vector: SIGSEGV, the
+// host's buffered output lost.  So every static destructor of this shared object is recorded here
+// (the hidden __cxa_atexit below binds only this object's references; other libraries keep libc's)
+// and run, last registered first, by a Py_AtExit handler installed before nanobind's (at load, so it
+// runs after it).  CPython never unloads an extension module, so nothing else ever destroyed them;
+// if Python is never finalised they are left to the operating system, as any memory at exit.
+namespace {
+
+struct StaticDtor {
+  void (*fn)(void*);
+  void* obj;
+};
+constexpr int kMaxStaticDtors = 1024;
+StaticDtor static_dtors[kMaxStaticDtors];  // constant-initialised: usable before any dynamic init
+int static_dtor_count = 0;
+
+void run_static_dtors() {
+  while (static_dtor_count > 0) {
+    const StaticDtor d = static_dtors[--static_dtor_count];
+    d.fn(d.obj);
+  }
+}
+
+}  // namespace
+
+extern "C" __attribute__((visibility("hidden"))) int __cxa_atexit(void (*fn)(void*), void* obj, void*) noexcept {
+  if (static_dtor_count == kMaxStaticDtors) return 0;  // never destroyed: reclaimed with the process
+  static_dtors[static_dtor_count++] = StaticDtor{fn, obj};
+  return 0;
+}
+
+namespace {
+// At load (the interpreter is running the import), before NB_MODULE's init installs nanobind's.
+const int static_dtors_installed = Py_AtExit(run_static_dtors);
+}  // namespace
+
 namespace {
 
 using Vec = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;

@@ -20,7 +20,9 @@ use a Cholesky factorisation instead of LU.
 
 from __future__ import annotations
 
+import atexit
 import time
+import weakref
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -269,6 +271,7 @@ class NativeController(ControllerBase):
             self._core = nat.Core(model_text(model), name, settings_text(settings), *ref_arrays, t0)
         except (nat.ModelFormatError, nat.SettingsFormatError) as exc:
             raise _translate(exc) from None
+        _LIVE.add(self)
         # The core samples the reference itself when the reference's index(t) is the nearest-sample
         # rule it implements (riapc.model.reference.Reference.index); otherwise Python indexes.
         self._core_indexes = reference is not None and self._same_index_rule(reference, t0)
@@ -387,6 +390,24 @@ class NativeController(ControllerBase):
             return self._core.step_external(q, qd, *sample)
         except (_native.InputError, _native.RiccatiError) as exc:
             raise _translate(exc) from None
+
+
+#: Every live NativeController, so that their cores are released at interpreter exit (issue 18).
+_LIVE: "weakref.WeakSet[NativeController]" = weakref.WeakSet()
+
+
+@atexit.register
+def _release_cores() -> None:
+    """Destroy the C++ core of every controller still alive at interpreter exit.
+
+    A controller can outlive the interpreter's own teardown: held by an FMU instance its host never
+    freed (pythonfmu keeps the slave until fmi2FreeInstance), by a module global or an uncollected
+    cycle.  Its core would then still exist when nanobind checks for leaks (after finalisation) and be
+    reported as leaked.  ``atexit`` runs first in finalisation, with everything still alive; a
+    controller used after this raises (there is no "after" but other exit handlers).
+    """
+    for controller in list(_LIVE):
+        controller._core = None
 
 
 # ------------------------------------------------------------------ timing

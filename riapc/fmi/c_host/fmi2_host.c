@@ -269,10 +269,14 @@ static int run(Fmu* c, Fmu* p, const Wiring* w, double t0, double h, long steps,
   return 1;
 }
 
+/* Line by line: /proc files report size 0 to fseek/ftell, so slurp() would read nothing. */
 static int libpython_mapped(void) {
-  char* maps = slurp("/proc/self/maps");
-  int yes = maps && strstr(maps, "libpython") != NULL;
-  free(maps);
+  FILE* f = fopen("/proc/self/maps", "r");
+  if (!f) return 0;
+  char line[4096];
+  int yes = 0;
+  while (!yes && fgets(line, sizeof line, f)) yes = strstr(line, "libpython") != NULL;
+  fclose(f);
   return yes;
 }
 
