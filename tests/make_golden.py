@@ -20,13 +20,14 @@ SPAN = (4.75, 5.05)
 CONTROLLERS = ("lq_robust", "iapc", "riapc")
 
 
-def trace(name: str):
+def trace(name: str, wrap=lambda c: c):
+    """The golden run of ``name``; ``wrap(controller)`` is what the loop steps (tests wrap it)."""
     sc = scenario.load("nominal").with_span(*SPAN)
     ref = sc.reference
     k = ref.index(sc.t_start)
     p = pl.Plant(sc.plant_model, sc.plant_settings, ref.q[k], ref.qd[k])
     p.t = sc.t_start
-    return simulate(make_controller(name, sc.controller_model, ref, sc.controller_settings), p, ref, *SPAN)
+    return simulate(wrap(make_controller(name, sc.controller_model, ref, sc.controller_settings)), p, ref, *SPAN)
 
 
 if __name__ == "__main__":

@@ -10,19 +10,35 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import make_golden  # noqa: E402
+import numerics  # noqa: E402
+
+
+def _spread_runs(name, monkeypatch):
+    """The golden run redone as another machine may do it: (a) every measurement perturbed by gamma(2n)
+    relative (its rounding per step), (b) the one exact DARE by the native SDA instead of scipy's QZ
+    (another kernel's QZ answer is another solution within the DARE's perturbation bound)."""
+    from riapc import _native
+    from riapc.control import riccati
+
+    runs = [make_golden.trace(name, wrap=lambda c: numerics.PerturbedInputs(c, numerics.gamma(12)))]
+    with monkeypatch.context() as m:
+        m.setattr(riccati, "solve_dare", lambda A, B, Q, R: (lambda X: 0.5 * (X + X.T))(
+            _native.sda_dare(A, B, np.ascontiguousarray(np.diag(Q)), np.ascontiguousarray(np.diag(R)))))
+        runs.append(make_golden.trace(name))
+    return runs
 
 
 @pytest.mark.parametrize("name", make_golden.CONTROLLERS)
-def test_matches_golden_trace(name):
+def test_matches_golden_trace(name, monkeypatch):
     gold = np.load(make_golden.HERE / f"nominal_{name}.npz")
     tr = make_golden.trace(name)
     assert np.array_equal(tr.t, gold["t"])
-    # Tolerances: the run is deterministic on one machine (bit-identical); across BLAS builds the
-    # DARE/Newton path may differ in the last bits, amplified by the loop to well below these.
-    assert np.allclose(tr.q, gold["q"], rtol=0, atol=1e-9)
-    assert np.allclose(tr.tau, gold["tau"], rtol=0, atol=1e-6)
-    assert np.allclose(tr.alpha, gold["alpha"], rtol=0, atol=1e-7)
-    assert np.allclose(tr.rho, gold["rho"], rtol=0, atol=1e-6)
+    # Tolerances: bit-identical on the machine that wrote the file; elsewhere within 2n times what
+    # rounding per step and another valid first DARE grow to along this very run (tests/numerics.py)
+    others = _spread_runs(name, monkeypatch)
+    for key in ("q", "tau", "alpha", "rho"):
+        worst = max(others, key=lambda o: numerics.rounding_spread(getattr(o, key), getattr(tr, key)))
+        numerics.assert_within_rounding(key, gold[key], getattr(tr, key), getattr(worst, key), 6)
     if name != "lq_robust":
         assert gold["alpha"].max() > 0.3  # the trace exercises the interpolation
     if name != "iapc":

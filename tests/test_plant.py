@@ -42,8 +42,14 @@ def test_rk4_matches_solve_ivp_free_fall(model):
 
     sol = solve_ivp(f, (0.0, 0.2), np.concatenate([Q0, np.zeros(6)]), method="DOP853", rtol=1e-11, atol=1e-12)
     assert p.t == pytest.approx(0.2)
-    np.testing.assert_allclose(p.state.q, sol.y[:6, -1], atol=1e-8)
-    np.testing.assert_allclose(p.state.v, sol.y[6:, -1], atol=1e-7)
+    # RK4's global error is O(h^4): Richardson's estimate from a run at h/2 is (y_h - y_h/2) * 16/15; the bound is
+    # twice that plus DOP853's own tolerance (rtol |y| + atol per unit time, over 0.2 s, 100x for error growth)
+    half = _plant(model)
+    for _ in range(400):
+        half.step(np.zeros(6), H / 2)
+    for got, fine, ref in ((p.state.q, half.state.q, sol.y[:6, -1]), (p.state.v, half.state.v, sol.y[6:, -1])):
+        bound = 2 * 16 / 15 * np.abs(got - fine) + 100 * (1e-11 * np.abs(ref) + 1e-12)
+        assert np.all(np.abs(got - ref) <= bound), (np.abs(got - ref), bound)
     assert np.max(np.abs(p.state.q - Q0)) > 1e-2  # it really fell
 
 

@@ -83,6 +83,8 @@ def test_ik_residual_every_sample(ref: Reference, puma: pin.Model) -> None:
         M = data.oMf[fid]
         worst_p = max(worst_p, float(np.linalg.norm(M.translation - p)))
         worst_r = max(worst_r, float(np.linalg.norm(pin.log3(R.T @ M.rotation))))
+    # the IK stops at a 1e-9 residual (trajectory.py); the path rebuilt here from the documented timings agrees
+    # with the generator's own to rounding of s in [0, 1]: 1e-6 leaves the IK's 1e-9 and the path's mm scale apart
     assert worst_p <= 1e-6
     assert worst_r <= 1e-6
 
@@ -94,11 +96,17 @@ def test_derivatives_consistent_with_q(ref: Reference) -> None:
     scale_v = np.abs(ref.qd).max()
     scale_a = np.abs(ref.qdd).max()
     assert scale_v > 0.1 and scale_a > 0.1
-    assert np.abs(qd_fd - ref.qd[1:-1]).max() <= 1e-5
-    assert np.abs(qdd_fd - ref.qdd[1:-1]).max() <= 1e-3 * scale_a
+    # the methods' own accuracy, the derivatives they neglect estimated from the samples: central difference
+    # h^2/6 max|d3| (and the IK's residual), trapezoid rule T h^2/12 max|d2 of qdd|, plus the rounding of the differences (x2 for the estimates)
+    jerk = np.abs(np.diff(ref.qdd, axis=0)).max() / h  # third derivative of q
+    snap = np.abs(np.diff(ref.qdd, 2, axis=0)).max() / h**2  # fourth derivative of q
+    eps = np.finfo(float).eps
+    ik = 1e-9  # each q sample is the IK's to a 1e-9 residual (trajectory.py): differenced, up to ik / h
+    assert np.abs(qd_fd - ref.qd[1:-1]).max() <= 2 * (h**2 / 6 * jerk + ik / h + eps * np.abs(ref.q).max() / h)
+    assert np.abs(qdd_fd - ref.qdd[1:-1]).max() <= 2 * (h**2 / 6 * snap + eps * scale_v / h)
     # and the acceleration integrates back to the velocity (catches a wrong Jdot qd term)
     qd_int = ref.qd[0] + np.cumsum((ref.qdd[1:] + ref.qdd[:-1]) * h / 2, axis=0)
-    assert np.abs(qd_int - ref.qd[1:]).max() <= 1e-4
+    assert np.abs(qd_int - ref.qd[1:]).max() <= 2 * (ref.duration * h**2 / 12 * snap + ref.n_samples * eps * scale_v)
 
 
 def test_joint_limits_with_margin(ref: Reference, puma: pin.Model) -> None:
