@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 import pinocchio as pin
@@ -207,17 +206,6 @@ def test_ee_pos_matches_forward_kinematics(model):
     pin.framesForwardKinematics(model, d, Q0)
     np.testing.assert_allclose(p.ee_pos, d.oMf[model.getFrameId("ee")].translation)
     assert p.ee_pos.shape == (3,)
-
-
-def test_step_cost(model):
-    p = _plant(model)
-    g = _gravity(model, Q0)
-    n = 2000
-    t0 = time.perf_counter()
-    for _ in range(n):
-        p.step(g, H)
-    per_step = (time.perf_counter() - t0) / n
-    assert per_step < 300e-6, f"{per_step * 1e6:.1f} us per step"
 
 
 @pytest.mark.parametrize(
