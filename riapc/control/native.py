@@ -287,6 +287,10 @@ class NativeController(ControllerBase):
                 return False
         return True
 
+    def release(self) -> None:
+        """Destroy the C++ core now (done for every live controller at interpreter exit); unusable after."""
+        self._core = None
+
     # ------------------------------------------------------------------ state
     @property  # type: ignore[override]
     def state(self) -> ControllerState:
@@ -407,7 +411,7 @@ def _release_cores() -> None:
     controller used after this raises (there is no "after" but other exit handlers).
     """
     for controller in list(_LIVE):
-        controller._core = None
+        controller.release()
 
 
 # ------------------------------------------------------------------ timing
