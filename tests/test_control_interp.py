@@ -26,6 +26,7 @@ from riapc.model.plant import Disturbance, Plant, PlantSettings
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_control_lmt import lmt_closed_loop  # noqa: E402
+import numerics  # noqa: E402
 
 MODES = ("lt", "lmt", "lmt_qp")
 
@@ -104,13 +105,17 @@ def test_controllers_without_interpolation_ignore_it(puma, ref):
 # ----------------------------------------------------------------------------- the step
 @pytest.mark.parametrize("mode", MODES)
 def test_step_is_the_reference_sequence_bit_for_bit(puma, ref, mode):
-    """Section 7 in Controller.step = lmt_closed_loop, to the bit (same one-Newton-step gains)."""
+    """Section 7 in Controller.step = lmt_closed_loop (same one-Newton-step gains): the same arithmetic in
+    another order and batching, so equal to what rounding grows to along the run (bit-equal on some BLAS
+    kernels, not on others: OPENBLAS_CORETYPE=Nehalem)."""
     o = lmt_closed_loop("lt" if mode == "lt" else "lmt", "qp" if mode == "lmt_qp" else "lp", t0=4.75, t1=5.0)
-    c = Controller("iapc", puma, ref, numpy_settings(mode, newton_max_iterations=1, gain_tolerance=1e30))
-    r = jump_run(c, puma, ref, steps=250)
-    assert np.array_equal(r["tau"], o["tau"])
+    s = numpy_settings(mode, newton_max_iterations=1, gain_tolerance=1e30)
+    r = jump_run(Controller("iapc", puma, ref, s), puma, ref, steps=250)
+    # the same run with gamma(2n) rounding per step (tests/numerics.py): what two orders of the same sums may differ by
+    rp = jump_run(numerics.PerturbedInputs(Controller("iapc", puma, ref, s), numerics.gamma(12)), puma, ref, steps=250)
+    numerics.assert_within_rounding("tau", o["tau"], r["tau"], rp["tau"], 6)
     assert np.array_equal(r["feasible"], o["feasible"])
-    np.testing.assert_allclose(r["lam"], o["lam"], rtol=0, atol=2e-16)  # alpha - lam_tail: one rounding
+    numerics.assert_within_rounding("lam", o["lam"], r["lam"], rp["lam"], 6)
     assert r["lam"][:, 2].max() > 0.5  # the tail carried the response
 
 
