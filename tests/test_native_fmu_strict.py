@@ -290,14 +290,16 @@ def test_absurd_parameters_refused_naming_the_range(native: tuple[Path, Path], w
         assert _raw(inst, "fmi2ExitInitializationMode") == OK, _last(inst)  # corrected: usable
 
 
-def test_modeldescription_has_the_ranges(native: tuple[Path, Path]) -> None:
+@pytest.mark.parametrize("kind", ["native", "pythonfmu"])
+def test_modeldescription_has_the_ranges(native: tuple[Path, Path], request: pytest.FixtureRequest, kind: str) -> None:
+    """min/max from the table in both FMU kinds (fmubuild.complete_from_interface completes both)."""
     from riapc.fmi import description
 
-    xml = description.read_xml(native[0]).decode()
-    assert 'name="ml_input_factor"' in xml
-    md = description.parse(description.read_xml(native[0]))
+    fmu = native[0] if kind == "native" else request.getfixturevalue("controller_fmu")
+    md = description.parse(description.read_xml(fmu))
     by = {sv.get("name"): next(iter(sv)) for sv in md.find("ModelVariables")}
     assert by["ml_input_factor"].get("min") == "1e-06" and by["ml_input_factor"].get("max") == "10000000000.0"
+    assert by["gamma"].get("min") == "0.0" and by["gamma"].get("max") == "1000000.0"
     assert by["horizon"].get("min") == "1" and by["horizon"].get("max") == "10000"
     assert by["tau[1]"].get("max") == "1000000000.0" and by["tau[1]"].get("min") == "-1000000000.0"
 
