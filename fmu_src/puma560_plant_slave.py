@@ -103,14 +103,14 @@ class PUMA560Plant(slave.TableSlave, Fmi2Slave):
         if msg is not None:
             return msg.replace("is not finite", "is not a finite torque")
         if not (math.isfinite(h) and 0.0 < h <= MAX_STEP):
-            return f"do_step: communicationStepSize = {h!r} must be > 0 and <= {MAX_STEP:g} s; step discarded"
+            return f"fmi2DoStep: communicationStepSize = {h!r} must be > 0 and <= {MAX_STEP:g} s; step discarded"
         plant, t_before = self._plant, self._plant.t
         try:
             plant.t = t
             plant.step(self.value("tau"), h)  # all or nothing: a non-finite result keeps the state
         except ValueError as exc:  # PlantStepError, PlantError
             plant.t = t_before
-            return f"do_step at t = {t}: {exc}; step discarded"
+            return f"fmi2DoStep at t = {t}: {exc}; step discarded"
         self._publish()
         return None
 

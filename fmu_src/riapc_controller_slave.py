@@ -97,7 +97,7 @@ class RIAPCController(slave.TableSlave, Fmi2Slave):
         c = self._ctrl
         hs = c.settings.sample_time
         if not (math.isfinite(h) and abs(h - hs) <= 1e-9 * hs):
-            return f"do_step: communicationStepSize = {h!r} must equal sample_time = {hs!r} s; step discarded"
+            return f"fmi2DoStep: communicationStepSize = {h!r} must equal sample_time = {hs!r} s; step discarded"
         inputs = ("q", "qd") if c.reference is not None else ("q", "qd", "q_ref", "qd_ref", "qdd_ref")
         msg = self._check_inputs(inputs, t)
         if msg is not None:
@@ -109,7 +109,7 @@ class RIAPCController(slave.TableSlave, Fmi2Slave):
             tau, info = c.step(t, v("q"), v("qd"), ref)
         except Exception as exc:  # noqa: BLE001 - RiccatiError, ControllerInputError, LinAlgError, ...
             c.set_state(saved)
-            return f"do_step at t = {t}: {exc if isinstance(exc, ValueError) else repr(exc)}; step discarded"
+            return f"fmi2DoStep at t = {t}: {exc if isinstance(exc, ValueError) else repr(exc)}; step discarded"
         msg = self._check_outputs(tau, info, t, inputs)
         if msg is not None:
             c.set_state(saved)

@@ -361,11 +361,11 @@ class TableSlave:
             if self._phase != "step" or self._init_error is not None:
                 why = self._init_error if self._phase == "step" else (
                     "the instance is terminated" if self._phase == "terminated" else "fmi2ExitInitializationMode has not succeeded")
-                msg: str | None = f"do_step at t = {current_time}: not initialised ({why}); step discarded"
+                msg: str | None = f"fmi2DoStep at t = {current_time}: not initialised ({why}); step discarded"
             else:
                 msg = self._on_step(float(current_time), float(step_size))
         except Exception as exc:  # noqa: BLE001
-            msg = f"do_step at t = {current_time}: {exc!r}; step discarded"
+            msg = f"fmi2DoStep at t = {current_time}: {exc!r}; step discarded"
         if msg is not None:
             self._log(msg, "discard")
             return False
