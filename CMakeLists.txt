@@ -19,13 +19,38 @@ set(RIAPC_ARCH "auto" CACHE STRING "-march= value for the native core (auto, nat
 
 find_package(Python 3.10 REQUIRED COMPONENTS Interpreter Development.Module)
 
+# ---- stable copies of the build requirements' headers (docs/native.md, "Rebuilds"): pip builds in
+# a new temporary environment each time (/tmp/pip-build-env-XXXX, with new file times), so that
+# compile commands naming its include folders would change and ninja would recompile everything in
+# a kept build folder (tool.scikit-build.build-dir).  The headers (and nanobind's sources) are
+# compiled from a copy in the build folder instead, keyed by their content (the wheels' RECORD
+# hashes): the same requirements give the same paths and timestamps; other ones another copy.
+option(RIAPC_STABLE_HEADERS "Compile against content-keyed copies of nanobind and the cmeel headers in the build folder" ON)
+function(riapc_stage src name out)
+  if(NOT RIAPC_STABLE_HEADERS)
+    set(${out} "${src}" PARENT_SCOPE)
+    return()
+  endif()
+  execute_process(
+    COMMAND "${Python_EXECUTABLE}" "${CMAKE_CURRENT_SOURCE_DIR}/native/cmake/stage_headers.py" "${src}"
+            "${CMAKE_BINARY_DIR}/_deps" "${name}"
+    OUTPUT_VARIABLE _dir OUTPUT_STRIP_TRAILING_WHITESPACE RESULT_VARIABLE _status)
+  if(NOT _status EQUAL 0 OR NOT IS_DIRECTORY "${_dir}")
+    message(FATAL_ERROR "riapc._native: could not copy ${src} into ${CMAKE_BINARY_DIR}/_deps (configure with -DRIAPC_STABLE_HEADERS=OFF to compile against it in place)")
+  endif()
+  set(${out} "${_dir}" PARENT_SCOPE)
+endfunction()
+
 # ---- nanobind (a build requirement)
 execute_process(
   COMMAND "${Python_EXECUTABLE}" -m nanobind --cmake_dir
-  OUTPUT_VARIABLE nanobind_ROOT OUTPUT_STRIP_TRAILING_WHITESPACE RESULT_VARIABLE _nb_status)
+  OUTPUT_VARIABLE _nb_cmake_dir OUTPUT_STRIP_TRAILING_WHITESPACE RESULT_VARIABLE _nb_status)
 if(NOT _nb_status EQUAL 0)
   message(FATAL_ERROR "riapc._native: nanobind is missing from the build environment (pip install nanobind)")
 endif()
+get_filename_component(_nb_package "${_nb_cmake_dir}" DIRECTORY)
+riapc_stage("${_nb_package}" nanobind _nb_package)
+set(nanobind_DIR "${_nb_package}/cmake" CACHE PATH "nanobind's CMake files (riapc_stage)" FORCE)
 find_package(nanobind CONFIG REQUIRED)
 
 # ---- Pinocchio, Eigen, Boost from the cmeel wheels (pin, cmeel-eigen)
@@ -64,14 +89,19 @@ if(NOT _pin_defs MATCHES "BOOST_MPL_LIMIT_LIST_SIZE")
 endif()
 file(STRINGS "${_cmeel_prefix}/lib/cmake/pinocchio/pinocchioConfigVersion.cmake" _pin_version REGEX "set\\(PACKAGE_VERSION \"[0-9]")
 string(REGEX REPLACE ".*PACKAGE_VERSION \"([^\"]*)\".*" "\\1" pinocchio_VERSION "${_pin_version}")
+riapc_stage("${_cmeel_prefix}/include" cmeel-include _cmeel_include)  # Pinocchio, Eigen, Boost headers
+if(NOT EXISTS "${_cmeel_include}/eigen3/Eigen/Core")
+  message(FATAL_ERROR "riapc._native: ${_cmeel_include}/eigen3/Eigen/Core is missing (the cmeel-eigen wheel)")
+endif()
+set_target_properties(Eigen3::Eigen PROPERTIES INTERFACE_INCLUDE_DIRECTORIES "${_cmeel_include}/eigen3")
 add_library(riapc_pinocchio SHARED IMPORTED)
 set_target_properties(riapc_pinocchio PROPERTIES
   IMPORTED_LOCATION "${_pin_lib}"
-  INTERFACE_INCLUDE_DIRECTORIES "${_cmeel_prefix}/include"
-  INTERFACE_SYSTEM_INCLUDE_DIRECTORIES "${_cmeel_prefix}/include"
+  INTERFACE_INCLUDE_DIRECTORIES "${_cmeel_include}"
+  INTERFACE_SYSTEM_INCLUDE_DIRECTORIES "${_cmeel_include}"
   INTERFACE_COMPILE_DEFINITIONS "PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION;${_pin_defs}")
 target_link_libraries(riapc_pinocchio INTERFACE Eigen3::Eigen)
-message(STATUS "riapc._native: Pinocchio ${pinocchio_VERSION} (${_pin_lib}), Eigen ${Eigen3_VERSION}, defines ${_pin_defs}")
+message(STATUS "riapc._native: Pinocchio ${pinocchio_VERSION} (${_pin_lib}), Eigen ${Eigen3_VERSION}, headers ${_cmeel_include}, defines ${_pin_defs}")
 
 # ---- the core: a static library (also what the native FMU of issue 13 links), then the module
 add_library(riapc_core STATIC
