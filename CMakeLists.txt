@@ -25,14 +25,19 @@ find_package(Python 3.10 REQUIRED COMPONENTS Interpreter Development.Module)
 # a kept build folder (tool.scikit-build.build-dir).  The headers (and nanobind's sources) are
 # compiled from a copy in the build folder instead, keyed by their content (the wheels' RECORD
 # hashes): the same requirements give the same paths and timestamps; other ones another copy.
-option(RIAPC_STABLE_HEADERS "Compile against content-keyed copies of nanobind and the cmeel headers in the build folder" ON)
+# auto (default): only for a temporary build environment (not for --no-build-isolation in a venv).
+set(RIAPC_STABLE_HEADERS "auto" CACHE STRING "Compile against content-keyed copies of nanobind and the cmeel headers in the build folder (auto, ON, OFF)")
 function(riapc_stage src name out)
   if(NOT RIAPC_STABLE_HEADERS)
     set(${out} "${src}" PARENT_SCOPE)
     return()
   endif()
+  set(_auto)
+  if(RIAPC_STABLE_HEADERS STREQUAL "auto")
+    set(_auto --auto)
+  endif()
   execute_process(
-    COMMAND "${Python_EXECUTABLE}" "${CMAKE_CURRENT_SOURCE_DIR}/native/cmake/stage_headers.py" "${src}"
+    COMMAND "${Python_EXECUTABLE}" "${CMAKE_CURRENT_SOURCE_DIR}/native/cmake/stage_headers.py" ${_auto} "${src}"
             "${CMAKE_BINARY_DIR}/_deps" "${name}"
     OUTPUT_VARIABLE _dir OUTPUT_STRIP_TRAILING_WHITESPACE RESULT_VARIABLE _status)
   if(NOT _status EQUAL 0 OR NOT IS_DIRECTORY "${_dir}")

@@ -1,6 +1,6 @@
 """Stable copies of the build requirements' headers and sources (docs/native.md, "Rebuilds").
 
-``python stage_headers.py SRC DEST NAME`` copies the folder SRC (e.g. the pip build environment's
+``python stage_headers.py [--auto] SRC DEST NAME`` copies the folder SRC (e.g. the pip build environment's
 ``site-packages/nanobind`` or ``site-packages/cmeel.prefix/include``) to ``DEST/NAME-KEY`` and
 prints that path.  KEY identifies SRC's content: every file's relative path and SHA-256, taken from
 the ``RECORD`` of the wheel that installed it (computed for a file that no RECORD lists).  When
@@ -8,6 +8,11 @@ the ``RECORD`` of the wheel that installed it (computed for a file that no RECOR
 that ninja recompiles nothing when pip builds again in a new temporary build environment (whose
 paths and file times are new each time).  Another content gets another folder (and a full
 rebuild); the other ``NAME-*`` folders are removed.
+
+``--auto`` copies only when SRC is in a temporary build environment (SRC outside this Python's
+``sys.prefix``, as pip's isolated ``/tmp/pip-build-env-*``, or under the temporary folder) and
+else prints SRC itself: a ``--no-build-isolation`` build in a kept virtual environment already has
+stable paths and times.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ import importlib.metadata
 import os
 import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 SKIP = {"__pycache__"}
@@ -77,14 +83,26 @@ def stage(src: Path, dest: Path, name: str) -> Path:
     return target
 
 
+def temporary(src: Path) -> bool:
+    """Whether ``src`` belongs to a temporary build environment (see the module docstring)."""
+    prefix = Path(sys.prefix).resolve()
+    tmp = Path(tempfile.gettempdir()).resolve()
+    return not src.is_relative_to(prefix) or src.is_relative_to(tmp)
+
+
 def main(argv: list[str]) -> int:
+    auto = argv[:1] == ["--auto"]
+    argv = argv[1:] if auto else argv
     if len(argv) != 3:
-        print("usage: stage_headers.py SRC DEST NAME", file=sys.stderr)
+        print("usage: stage_headers.py [--auto] SRC DEST NAME", file=sys.stderr)
         return 2
     src, dest, name = Path(argv[0]).resolve(), Path(argv[1]), argv[2]
     if not src.is_dir():
         print(f"stage_headers.py: {src} is not a folder", file=sys.stderr)
         return 1
+    if auto and not temporary(src):
+        print(src)
+        return 0
     dest.mkdir(parents=True, exist_ok=True)
     print(stage(src, dest, name))
     return 0
