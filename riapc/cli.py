@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
+from riapc.control import catalogue
 from riapc.errors import RiapcError
 from riapc.report.atomic import unusable_dir
 
@@ -114,12 +115,14 @@ def _parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("run", help="the paper's section 6 through the FMUs (results into ./results)")
     s.add_argument("scenario", nargs="*", help="scenario names (scenarios/*.toml) or TOML paths; default: nominal uncertain")
-    s.add_argument("--controller", action="append", help="controller name (repeatable); default lq_robust iapc riapc")
+    s.add_argument("--controller", action="append", metavar="NAME",  # checked by riapc run: one line naming the valid ones
+                   help="controller (repeatable); default: the scenario's (" + " ".join(catalogue.default_names())
+                        + "); one of: " + "; ".join(f"{e.name}: {e.description}" for e in catalogue.CATALOGUE.values()))
     s.add_argument("--out", default="results", help="output folder (default ./results)")
     s.add_argument("--engine", choices=("fmu", "library"), default="fmu", help="through the FMUs (default) or the library")
     s.add_argument("--fmu", choices=("python", "native"), default="python",
                    help="which FMUs the fmu engine runs: the pythonfmu pair (default) or the native pair (no Python inside)")
-    s.add_argument("--core", choices=("native", "numpy"), default=None,
+    s.add_argument("--core", choices=catalogue.CORES, default=None,
                    help="controller core of the library engine: native (compiled, the default) or numpy (the reference)")
     s.add_argument("--interpolation", choices=("lm", "lt", "lmt", "lmt_qp"), default=None,
                    help="IAPC/RIAPC interpolation; lt, lmt, lmt_qp run on the numpy core (library engine or the "

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from riapc.control.settings import CONTROLLERS, ControllerSettings
+from riapc.control import catalogue
+from riapc.control.settings import ControllerSettings
 from riapc.errors import FmuBuildError, FmuError, FmuScenarioError
 from riapc.fmi import description, fmubuild, interfaces, parameters
 from riapc.fmi.interfaces import CONTROLLER, PLANT, Var
@@ -60,7 +61,7 @@ def test_tables_are_complete_and_consistent():
         assert field in fields
         expected = getattr(ControllerSettings(), field)
         assert v.start_values(6) == (list(expected) if isinstance(expected, tuple) else [expected])
-    assert set(interfaces.FMU_CONTROLLERS) < set(CONTROLLERS) and CONTROLLER["controller"].choices == interfaces.FMU_CONTROLLERS
+    assert set(interfaces.FMU_CONTROLLERS) < set(catalogue.names()) and CONTROLLER["controller"].choices == interfaces.FMU_CONTROLLERS
     # vectors expand with the number of joints, fixed-size ones do not
     assert CONTROLLER["tau_max"].names(9)[-1] == "tau_max[9]" and PLANT["ee_pos"].names(9) == ["ee_pos[1]", "ee_pos[2]", "ee_pos[3]"]
     assert len(CONTROLLER.scalars(7)) == len(CONTROLLER.scalars(6)) + sum(v.size == interfaces.JOINTS for v in CONTROLLER)

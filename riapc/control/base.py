@@ -73,6 +73,13 @@ class ControllerBase:
 
     name: str = ""
 
+    @classmethod
+    def build(cls, name: str, model: pin.Model, reference: ReferenceLike | None,
+              settings: ControllerSettings) -> "ControllerBase":
+        """The controller ``name`` of the catalogue (:mod:`riapc.control.catalogue`) on this class;
+        a class that implements one controller only overrides it to drop ``name``."""
+        return cls(name, model, reference, settings)  # type: ignore[call-arg]
+
     def __init__(self, model: pin.Model, reference: ReferenceLike | None, settings: ControllerSettings, g: int) -> None:
         if not isinstance(settings, ControllerSettings):
             raise TypeError(f"settings: expected ControllerSettings, got {type(settings).__name__}")

@@ -1,33 +1,45 @@
-"""Every controller by name: the one place that maps a name of :data:`~riapc.control.settings.CONTROLLERS`
-to its class."""
+"""Every controller by name: builds an entry of the catalogue (:mod:`riapc.control.catalogue`) on its core."""
 
 from __future__ import annotations
 
 import pinocchio as pin
 
+from riapc.control import catalogue
 from riapc.control.base import ControllerBase, ReferenceLike
-from riapc.control.native import NativeController
-from riapc.control.perturbation import Controller
-from riapc.control.qp_mpc import QPMPCController
 from riapc.control.settings import ControllerSettings
 
-__all__ = ["make_controller", "core_of"]
+__all__ = ["make_controller", "resolve_core", "core_of"]
+
+
+def resolve_core(name: str, settings: ControllerSettings) -> str:
+    """The core that runs controller ``name`` with ``settings``.
+
+    ``settings.core`` names it; a controller with one implementation only (qp_mpc: numpy) runs on
+    that one whatever ``settings.core`` says.
+
+    Raises
+    ------
+    SettingsError
+        An unknown controller name.
+    """
+    entry = catalogue.get(name)
+    return settings.core if settings.core in entry.implementations else entry.cores[0]
 
 
 def make_controller(
     name: str, model: pin.Model, reference: ReferenceLike | None, settings: ControllerSettings | None = None
 ) -> ControllerBase:
-    """A controller by name: "lq", "lq_robust", "iapc", "riapc" or "qp_mpc".
+    """A controller by its catalogue name (:func:`riapc.control.catalogue.names`).
 
-    ``settings.core`` picks the implementation of lq/lq_robust/iapc/riapc: "native" (default, the
-    compiled core) or "numpy" (the reference); qp_mpc is numpy only.
+    ``settings.core`` picks the implementation (:func:`resolve_core`): "native" (default, the
+    compiled core) or "numpy" (the reference) for lq/lq_robust/iapc/riapc; qp_mpc is numpy only.
     Every controller has ``step(t, q, qd, ref=None) -> (tau, StepInfo)``, ``reset()``,
     ``get_state()`` and ``set_state()`` (:class:`riapc.control.base.ControllerLike`).
 
     Parameters
     ----------
     name : str
-        One of :data:`riapc.control.settings.CONTROLLERS`.
+        One of :func:`riapc.control.catalogue.names`.
     model : pinocchio.Model
         The controller's (nominal) model.
     reference : ReferenceLike or None
@@ -38,7 +50,8 @@ def make_controller(
     Raises
     ------
     SettingsError
-        An unknown name or settings that do not fit the model or reference.
+        An unknown name (the message lists the catalogue) or settings that do not fit the model or
+        reference.
 
     Examples
     --------
@@ -52,16 +65,12 @@ def make_controller(
     ((6,), True)
     """
     settings = settings if settings is not None else ControllerSettings()
-    if name == "qp_mpc":
-        return QPMPCController(model, reference, settings)  # numpy only: settings.core does not apply
-    if core_of(name, settings) == "native":  # the compiled core (docs/native.md); same interface and state
-        return NativeController(name, model, reference, settings)
-    return Controller(name, model, reference, settings)
+    core = resolve_core(name, settings)
+    return catalogue.implementation(name, core).build(name, model, reference, settings)
 
 
 def core_of(name: str, settings: ControllerSettings | None = None) -> str:
-    """The implementation :func:`make_controller` builds for ``name`` with ``settings``: ``"native"``
-    (the compiled core) or ``"numpy"`` (qp_mpc always; what a run records as its core).
+    """:func:`resolve_core` with the default settings when none are given (what a run records as its core).
 
     Examples
     --------
@@ -69,5 +78,4 @@ def core_of(name: str, settings: ControllerSettings | None = None) -> str:
     >>> core_of("riapc"), core_of("riapc", ControllerSettings(core="numpy")), core_of("qp_mpc")
     ('native', 'numpy', 'numpy')
     """
-    settings = settings if settings is not None else ControllerSettings()
-    return "numpy" if name == "qp_mpc" else settings.core
+    return resolve_core(name, settings if settings is not None else ControllerSettings())

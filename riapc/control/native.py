@@ -28,16 +28,14 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import pinocchio as pin
 
+from riapc.control import catalogue
 from riapc.control.base import ControllerBase, ExternalSample, ReferenceLike
 from riapc.control.settings import ControllerSettings, SettingsError
 from riapc.control.state import ControllerState, StepInfo
 from riapc.errors import ControllerInputError, RiccatiError, RobotError
 from riapc.installed import compiled_path
 
-#: The controllers this core steps (the perturbation family; the QP-MPC baseline is numpy only).
-NATIVE_CONTROLLERS = ("lq", "lq_robust", "iapc", "riapc")
-
-__all__ = ["NATIVE_CONTROLLERS", "NativeController", "available", "build_info", "model_text", "settings_text", "time_steps", "NativeCoreError"]
+__all__ = ["NativeController", "available", "build_info", "model_text", "settings_text", "time_steps", "NativeCoreError"]
 
 def _installed_extension() -> Any:
     """``riapc._native`` from an installed riapc when ``riapc`` itself is imported from a source tree
@@ -237,7 +235,9 @@ class NativeController(ControllerBase):
 
     Parameters
     ----------
-    name : {"lq", "lq_robust", "iapc", "riapc"}
+    name : str
+        A catalogue name the native core implements (:func:`riapc.control.catalogue.core_names`);
+        the C++ reader checks it again (``parse_kind``).
     model : pinocchio.Model
         The controller's (nominal) model, copied into the core (:func:`model_text`).
     reference : ReferenceLike or None
@@ -255,11 +255,13 @@ class NativeController(ControllerBase):
         self, name: str, model: pin.Model, reference: ReferenceLike | None, settings: ControllerSettings
     ) -> None:
         nat = _require()
-        if name not in NATIVE_CONTROLLERS:
-            raise SettingsError(f"controller: unknown name {name!r}; expected one of {NATIVE_CONTROLLERS}")
+        entry = catalogue.get(name)
+        if "native" not in entry.implementations:
+            raise SettingsError(f"controller: the native core does not implement {name!r}; it implements "
+                                f"{list(catalogue.core_names('native'))}")
         self.name = name
-        self.interpolate = name in ("iapc", "riapc")
-        self.use_robust = name in ("lq_robust", "riapc")
+        self.interpolate = entry.interpolates
+        self.use_robust = entry.robust
         self._core = None
         super().__init__(model, reference, settings, 2 if self.interpolate else 1)
         t0 = 0.0

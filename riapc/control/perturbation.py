@@ -40,17 +40,17 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from riapc.control import interpolation, lp2, robust, tail
+from riapc.control import catalogue, interpolation, lp2, robust, tail
 from riapc.control.base import ControllerBase, ExternalSample, ReferenceLike
 from riapc.control.blas import one_blas_thread
 from riapc.control.settings import ControllerSettings, SettingsError
 from riapc.control.state import ControllerState, StepInfo
 from riapc.errors import ControllerInputError, RiapcError
 
-__all__ = ["Controller", "PERTURBATION_CONTROLLERS", "time_interpolation"]
+__all__ = ["Controller", "time_interpolation"]
 
-#: The controllers of the perturbation family (all but the QP-MPC baseline).
-PERTURBATION_CONTROLLERS = ("lq", "lq_robust", "iapc", "riapc")
+#: This class in the catalogue's ``implementations`` (the perturbation family, numpy core).
+_IMPLEMENTATION = "riapc.control.perturbation:Controller"
 
 
 class Controller(ControllerBase):
@@ -58,7 +58,9 @@ class Controller(ControllerBase):
 
     Parameters
     ----------
-    name : {"lq", "lq_robust", "iapc", "riapc"}
+    name : str
+        A catalogue name (:mod:`riapc.control.catalogue`) implemented by this class; its entry's
+        ``interpolates`` and ``robust`` say what it computes.
     model : pinocchio.Model
         The controller's model (nominal; the plant may differ).
     reference : ReferenceLike or None
@@ -77,11 +79,13 @@ class Controller(ControllerBase):
     def __init__(
         self, name: str, model: pin.Model, reference: ReferenceLike | None, settings: ControllerSettings
     ) -> None:
-        if name not in PERTURBATION_CONTROLLERS:
-            raise SettingsError(f"controller: unknown name {name!r}; expected one of {PERTURBATION_CONTROLLERS}")
+        entry = catalogue.get(name)
+        if entry.implementations.get("numpy") != _IMPLEMENTATION:
+            raise SettingsError(f"controller: {name!r} is not of the perturbation family; it is one of "
+                                f"{[n for n, e in catalogue.CATALOGUE.items() if e.implementations.get('numpy') == _IMPLEMENTATION]}")
         self.name = name
-        self.interpolate = name in ("iapc", "riapc")
-        self.use_robust = name in ("lq_robust", "riapc")
+        self.interpolate = entry.interpolates
+        self.use_robust = entry.robust
         with_tail = self.interpolate and isinstance(settings, ControllerSettings) and settings.interpolation != "lm"
         self.mode = settings.interpolation if with_tail else "lm"
         super().__init__(model, reference, settings, 2 if self.interpolate else 1)

@@ -46,6 +46,12 @@ class QPMPCController(ControllerBase):
 
     name = "qp_mpc"
 
+    @classmethod
+    def build(cls, name: str, model: pin.Model, reference: ReferenceLike | None,
+              settings: ControllerSettings) -> "QPMPCController":
+        """The catalogue's constructor (:meth:`ControllerBase.build`): this class is ``qp_mpc`` only."""
+        return cls(model, reference, settings)
+
     def __init__(self, model: pin.Model, reference: ReferenceLike | None, settings: ControllerSettings) -> None:
         self._osqp = None
         self._osqp_soft = None

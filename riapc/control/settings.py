@@ -18,10 +18,7 @@ import numpy as np
 from riapc.control.conventions import interleaved_to_stacked
 from riapc.errors import SettingsError
 
-__all__ = ["SettingsError", "ControllerSettings", "CONTROLLERS", "PAPER_H"]
-
-#: Controller names accepted everywhere (FMU parameter ``controller``, scenario files, CLI).
-CONTROLLERS = ("lq", "lq_robust", "iapc", "riapc", "qp_mpc")
+__all__ = ["SettingsError", "ControllerSettings", "PAPER_H"]
 
 PAPER_H = 0.001
 _V_PAPER = tuple(interleaved_to_stacked(0.04 * np.array([120, 30, 120, 30, 120, 30, 80, 20, 80, 20, 80, 20.0])))

@@ -26,6 +26,7 @@ import numpy as np
 import scipy.linalg
 from threadpoolctl import threadpool_limits
 
+from riapc.control import catalogue
 from riapc.control.factory import make_controller
 from riapc.control.linearize import Linearizer
 from riapc.control.settings import ControllerSettings
@@ -40,12 +41,11 @@ from riapc.report.atomic import write_atomic
 from riapc.report.experiment_plots import bench_figure
 from riapc.sim.simulate import simulate
 
-__all__ = ["run_bench", "write_bench", "format_bench", "HORIZONS", "CONTROLLER_NAMES"]
+__all__ = ["run_bench", "write_bench", "format_bench", "HORIZONS"]
 
 HORIZONS = (5, 10, 20, 50, 200)
-CONTROLLER_NAMES = ("lq", "lq_robust", "iapc", "riapc", "qp_mpc")
-#: Cores each perturbation controller is measured on (qp_mpc has only the numpy one).
-CORES = ("native", "numpy")
+#: Cores a controller is measured on: every one of its catalogue entry's (qp_mpc has only numpy).
+CORES = catalogue.CORES
 
 
 def _machine() -> dict[str, Any]:
@@ -110,7 +110,7 @@ def _scipy_dare_us(calls: int = 40) -> dict[str, float]:
 def run_bench(
     quick: bool = False,
     horizons: tuple[int, ...] = HORIZONS,
-    controllers: tuple[str, ...] = CONTROLLER_NAMES,
+    controllers: tuple[str, ...] | None = None,
     progress: Callable[[str], None] | None = None,
     cosim: bool = True,
     sweep: bool = True,
@@ -123,8 +123,8 @@ def run_bench(
         300 steps (4.75-5.05 s) instead of 1500 (4.7-6.2 s); cosim rows over 2 s instead of 20 s.
     horizons : tuple of int
         Control horizons n_c to measure.
-    controllers : tuple of str
-        Names for :func:`riapc.control.controllers.make_controller`.
+    controllers : tuple of str, optional
+        Catalogue names (:func:`riapc.control.catalogue.names`, the default: every controller).
     progress : callable, optional
         Called with a short status line.
     cosim : bool
@@ -133,6 +133,7 @@ def run_bench(
         Add the "sweep" rows (Monte Carlo throughput in tasks per minute, 1 and 2 Dask workers).
     """
     say = progress or (lambda s: None)
+    controllers = catalogue.names() if controllers is None else tuple(controllers)
     t0, t1 = (4.75, 5.05) if quick else (4.7, 6.2)
     say(f"recording the closed-loop states {t0}-{t1} s")
     ts, qs, qds = _record_states(t0, t1)
@@ -152,7 +153,7 @@ def run_bench(
 
     for nc in horizons:
         for name in controllers:
-            for core in (("numpy",) if name == "qp_mpc" else CORES):
+            for core in catalogue.get(name).cores:
                 add(name, nc, core)
     if "riapc" in controllers and 10 in horizons and _has_setting("interpolation"):
         add("riapc", 10, "numpy", "lmt")
@@ -242,7 +243,7 @@ def write_bench(doc: dict[str, Any], out_dir: Path) -> tuple[Path, Path]:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = write_atomic(out_dir / "bench.json", json.dumps(doc, indent=2))
-    png = bench_figure(doc["results"], CONTROLLER_NAMES, out_dir / "bench.png")
+    png = bench_figure(doc["results"], catalogue.names(), out_dir / "bench.png")
     return path, png
 
 

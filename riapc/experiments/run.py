@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-from riapc.control.settings import CONTROLLERS
+from riapc.control import catalogue
 from riapc.errors import FmuScenarioError, RunnerError
 from riapc.experiments import scenario as scen
 from riapc.experiments.batch import EngineSpec, run_batch
@@ -81,8 +81,8 @@ def load_scenarios(names: Sequence[str | Path] | None = None, t_start: float | N
 def _controller_list(sc: scen.Scenario, controllers: Sequence[str] | None) -> tuple[str, ...]:
     names = tuple(controllers) if controllers else sc.controllers
     for c in names:
-        if c not in CONTROLLERS:
-            raise RunnerError(f"controller: unknown name {c!r}; expected some of {list(CONTROLLERS)}")
+        if c not in catalogue.names():
+            raise RunnerError(f"controller: unknown name {c!r}; expected some of {list(catalogue.names())}")
     if len(set(names)) != len(names):
         raise RunnerError(f"controller: repeated names in {list(names)}")
     return names

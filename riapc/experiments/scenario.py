@@ -26,7 +26,8 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from riapc.control.settings import CONTROLLERS, ControllerSettings
+from riapc.control import catalogue
+from riapc.control.settings import ControllerSettings
 from riapc.errors import RiapcError, ScenarioError
 from riapc.model import plant as pl
 from riapc.model import robots, trajectory
@@ -46,7 +47,6 @@ _TABLES = {
     "disturbance": {"time", "kind", "size", "duration"},
     "controller": {f.name for f in dataclasses.fields(ControllerSettings)},
 }
-_DEFAULT_CONTROLLERS = ("lq_robust", "iapc", "riapc")
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -337,10 +337,10 @@ def from_dict(doc: dict[str, Any], label: str = "<scenario>", path: Path | None 
     t_start = _get(sc, "t_start", float, 0.0, w)
     t_stop = _get(sc, "t_stop", float, reference.duration, w)
     _check_span(t_start, t_stop, reference, label)
-    controllers = tuple(_get(sc, "controllers", list, list(_DEFAULT_CONTROLLERS), w))
+    controllers = tuple(_get(sc, "controllers", list, list(catalogue.default_names()), w))
     for c in controllers:
-        if c not in CONTROLLERS:
-            raise ScenarioError(f"{w}.controllers: unknown controller {c!r}; expected some of {list(CONTROLLERS)}")
+        if c not in catalogue.names():
+            raise ScenarioError(f"{w}.controllers: unknown controller {c!r}; expected some of {list(catalogue.names())}")
     return Scenario(
         name=name, description=description, path=path, controller_model=model, plant_model=plant_model,
         reference=reference, controller_settings=settings, plant_settings=plant_settings,

@@ -40,7 +40,8 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from riapc.control.settings import CONTROLLERS, ControllerSettings
+from riapc.control import catalogue
+from riapc.control.settings import ControllerSettings
 from riapc.errors import FmuError
 from riapc.model import robots
 from riapc.model.plant import DISTURBANCE_KINDS, MAX_SUBSTEPS
@@ -338,8 +339,9 @@ HORIZON_MAX = 10_000  # [samples]: the core's own limit (native/src/settings_io.
 RELINEARIZE_MAX = 1_000_000  # [steps]
 DQ_MAX_MAX = 10.0 * Q_SCALE  # [rad]
 
-#: Controller names the controller FMU accepts (``qp_mpc`` needs a QP solver the FMU does not bundle).
-FMU_CONTROLLERS = tuple(c for c in CONTROLLERS if c != "qp_mpc")
+#: Controller names the controller FMU accepts: the catalogue's entries with ``fmu`` (read when this
+#: module is imported; ``qp_mpc`` needs a QP solver the FMU does not bundle).
+FMU_CONTROLLERS = catalogue.fmu_names()
 #: ControllerSettings fields that are not FMU parameters and do not matter to :data:`FMU_CONTROLLERS`.
 IGNORED_SETTINGS = ("qp_solver",)
 

@@ -20,7 +20,7 @@ import numpy as np
 from riapc.control.settings import ControllerSettings
 from riapc.errors import FmuScenarioError
 from riapc.fmi import description
-from riapc.fmi.interfaces import CONTROLLER, FMU_CONTROLLERS, IGNORED_SETTINGS, PLANT, Interface
+from riapc.fmi.interfaces import CONTROLLER, IGNORED_SETTINGS, PLANT, Interface
 
 __all__ = ["controller_parameters", "plant_parameters", "fmu_variables"]
 
@@ -57,7 +57,7 @@ def controller_parameters(
     ----------
     settings : ControllerSettings
     controller : str
-        One of :data:`riapc.fmi.interfaces.FMU_CONTROLLERS`.
+        One of the table's ``controller`` choices (:data:`riapc.fmi.interfaces.FMU_CONTROLLERS`: the catalogue's FMU entries).
     variables : container of str, optional
         The FMU's variable names (e.g. :func:`fmu_variables`); when given, a setting the table
         feeds is sent only if the FMU has it, and one it lacks must keep its default.
@@ -79,8 +79,9 @@ def controller_parameters(
         A controller the FMU does not have, or a non-default setting it has no parameter for.
     """
     refuse = refuse or FmuScenarioError
-    if controller not in FMU_CONTROLLERS:
-        raise refuse(f"controller {controller!r} is not in the controller FMU (it has {list(FMU_CONTROLLERS)})")
+    offered = table.feeding("controller.name").choices or ()
+    if controller not in offered:
+        raise refuse(f"controller {controller!r} is not in the controller FMU (it has {list(offered)})")
     out: dict[str, Any] = {table.feeding("controller.name").name: controller,
                            table.feeding("controller.reference").name: int(reference_source)}  # fmt: skip
     fed = {v.feeds[len("settings."):]: v for v in table.select("parameter", "settings.")}

@@ -12,6 +12,7 @@ from typing import Any, Mapping, Protocol, Sequence
 import numpy as np
 import pinocchio as pin
 
+from riapc.control import catalogue
 from riapc.control.settings import ControllerSettings
 from riapc.model.plant import Disturbance
 from riapc.model.trajectory import Reference
@@ -49,14 +50,6 @@ PAPER_FIGURES: dict[tuple[str, Any], str] = {
 }
 #: Paper scenarios whose presence triggers the Fig. 2 copy.
 _PAPER_SCENARIOS = ("nominal", "uncertain")
-#: Line style per controller (others get matplotlib's cycle).
-_STYLE = {
-    "lq": {"color": "tab:gray", "ls": "-"},
-    "lq_robust": {"color": "tab:red", "ls": "-"},
-    "iapc": {"color": "tab:blue", "ls": "--"},
-    "riapc": {"color": "tab:green", "ls": "-"},
-    "qp_mpc": {"color": "tab:purple", "ls": ":"},
-}
 
 
 def pyplot() -> Any:
@@ -152,7 +145,11 @@ def save_png(fig: Any, path: str | Path, dpi: int = 100) -> Path:
 
 
 def _style(name: str) -> dict[str, Any]:
-    return dict(_STYLE.get(name, {}))
+    """Line style of a controller's curves: its catalogue entry's (others get matplotlib's cycle)."""
+    entry = catalogue.CATALOGUE.get(name)
+    if entry is None or entry.color is None:
+        return {}
+    return {"color": entry.color, "ls": entry.linestyle}
 
 
 def plot_task_space(

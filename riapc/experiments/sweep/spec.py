@@ -37,7 +37,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from riapc.control.settings import CONTROLLERS
+from riapc.control import catalogue
 from riapc.errors import SweepError
 from riapc.experiments import scenario as scen
 
@@ -214,8 +214,8 @@ def from_dict(doc: Mapping[str, Any], label: str = "<sweep>", path: Path | None 
     if not isinstance(controllers, list) or not all(isinstance(c, str) for c in controllers):
         raise SweepError(f"{w} controllers: expected a list of names, got {controllers!r}")
     for c in controllers:
-        if c not in CONTROLLERS:
-            raise SweepError(f"{w} controllers: unknown controller {c!r}; expected some of {list(CONTROLLERS)}")
+        if c not in catalogue.names():
+            raise SweepError(f"{w} controllers: unknown controller {c!r}; expected some of {list(catalogue.names())}")
     if len(set(controllers)) != len(controllers):
         raise SweepError(f"{w} controllers: repeated names in {controllers}")
 
