@@ -73,6 +73,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    if args.list_settings:  # the settings schema (riapc.control.schema): names, types, ranges, units, defaults
+        from riapc.control import schema
+
+        print(schema.format_table())
+        return 0
     from riapc.experiments import run
 
     return run.main(args)
@@ -127,11 +132,16 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--interpolation", choices=("lm", "lt", "lmt", "lmt_qp"), default=None,
                    help="IAPC/RIAPC interpolation; lt, lmt, lmt_qp run on the numpy core (library engine or the "
                         "pythonfmu FMUs; not --fmu native); default: the scenario's")
+    s.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="a controller setting of every scenario (repeatable; vectors as comma-separated numbers), "
+                        "e.g. --set horizon=5 --set interpolation=lmt; see --list-settings")
     s.add_argument("--t-start", type=float, default=None, help="start of the span [s] (default: the scenario's)")
     s.add_argument("--t-stop", type=float, default=None, help="end of the span [s] (default: the scenario's)")
     s.add_argument("--jobs", type=int, default=None, metavar="N",
                    help="runs at a time, on worker processes (default: the number of cores; 1: one after the other)")
     s.add_argument("--quiet", action="store_true", help="no progress bars")
+    s.add_argument("--list-settings", action="store_true",
+                   help="print every controller setting (type, range, unit, default, description) and exit")
     s.set_defaults(func=_cmd_run)
 
     s = sub.add_parser("bench", help="per-step cost of every controller (bench.json, bench.png)")
@@ -162,7 +172,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _output_dir(args: argparse.Namespace) -> str | None:
     """The folder the command will write into (None: it writes nothing)."""
-    if args.command == "reference" and not args.plot:
+    if (args.command == "reference" and not args.plot) or getattr(args, "list_settings", False):
         return None
     return getattr(args, "out", None)
 

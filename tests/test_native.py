@@ -382,7 +382,8 @@ def test_bad_input_same_error_as_numpy(puma, ref, sda_start):
 def test_every_setting_is_read_or_refused():
     """A ControllerSettings field the native core does not read is an error, never ignored."""
     fields = set(ControllerSettings().to_dict())
-    assert fields <= set(native._NATIVE_FIELDS) | set(native._IGNORED_FIELDS) | set(native._ONLY_VALUES)
+    sent = {line.split()[0] for line in native.settings_text(ControllerSettings()).splitlines()[:-1]}
+    assert fields == sent | {"qp_solver", "core"}  # every field but what is not the core's business
     with pytest.raises(SettingsError, match="interpolation"):
         native.settings_text(ControllerSettings(interpolation="lt", core="numpy"))
     text = native.settings_text(ControllerSettings(horizon=7, lookahead=False))

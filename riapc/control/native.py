@@ -28,7 +28,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import pinocchio as pin
 
-from riapc.control import catalogue
+from riapc.control import catalogue, schema
 from riapc.control.base import ControllerBase, ExternalSample, ReferenceLike
 from riapc.control.settings import ControllerSettings, SettingsError
 from riapc.control.state import ControllerState, StepInfo
@@ -168,37 +168,27 @@ def model_text(model: pin.Model) -> str:
     return "\n".join(lines) + "\n"
 
 
-#: ControllerSettings fields the native core reads (everything but the QP-MPC's solver and the core
-#: choice itself); any other field is refused by NativeController rather than ignored.
-_NATIVE_FIELDS = (
-    "sample_time", "state_weight", "input_weight", "ml_state_factor", "ml_input_factor", "tau_max", "dq_max",
-    "horizon", "epsilon", "robust_weight", "robust_surface", "gamma", "adapt_state_weight", "adapt_input_weight",
-    "rho_start", "rho_sensitivity", "rho_cost_torque", "robust_in_constraints", "relinearize_every",
-    "discretization", "lookahead", "gain_tolerance", "newton_max_iterations",
-)
-_IGNORED_FIELDS = ("qp_solver", "core")
-#: Fields the core implements for one value only (its LP is the paper's LM interpolation); any
-#: other value is refused (ControllerSettings already refuses it with core = "native").
-_ONLY_VALUES = {"interpolation": "lm"}
-
-
 def settings_text(settings: ControllerSettings) -> str:
     """The settings as the plain text the C++ core reads: one ``name value...`` line per field, then ``end``.
 
     Raises
     ------
     SettingsError
-        A field the native core does not implement (use ``core="numpy"``).
+        A value the native core does not implement (use ``core="numpy"``).  A field the schema
+        marks ``native`` that the C++ reader does not know is refused by the C++ reader
+        ("unknown setting"); tests/test_settings_schema.py holds both sides against each other.
     """
     fields = settings.to_dict()
-    unknown = sorted(set(fields) - set(_NATIVE_FIELDS) - set(_IGNORED_FIELDS) - set(_ONLY_VALUES))
-    if unknown:
-        raise SettingsError(f"{unknown[0]}: the native core does not implement this setting; use core='numpy'")
-    for name, value in _ONLY_VALUES.items():
-        if name in fields and fields[name] != value:
-            raise SettingsError(f"{name}: the native core implements {value!r} only, got {fields[name]!r}; use core='numpy'")
+    sent = []
+    for entry in schema.schema(type(settings)):  # the schema says what the C++ reader reads
+        if entry.native is False:
+            continue  # not the core's business (qp_mpc's solver, the core choice itself)
+        if not entry.native_supports(fields[entry.name]):
+            raise SettingsError(f"{entry.name}: the native core implements {list(entry.native)} only, got "
+                                f"{fields[entry.name]!r}; use core='numpy'")
+        sent.append(entry.name)
     lines = []
-    for name in (*_NATIVE_FIELDS, *_ONLY_VALUES):  # the one-value fields too (the C++ reader checks them again)
+    for name in sent:  # the one-value fields too (the C++ reader checks them again)
         value = fields[name]
         if isinstance(value, bool):
             text = "true" if value else "false"

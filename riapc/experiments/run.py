@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-from riapc.control import catalogue
+from riapc.control import catalogue, schema
 from riapc.errors import FmuScenarioError, RunnerError
 from riapc.experiments import scenario as scen
 from riapc.experiments.batch import EngineSpec, run_batch
@@ -233,7 +233,8 @@ def main(args: argparse.Namespace) -> int:
     """``riapc run``: see :func:`run_scenarios`; returns the exit status (1 when a run diverged).
 
     ``args``: ``scenario`` (list), ``controller`` (list or None), ``out``, ``engine``,
-    ``t_start``, ``t_stop``, ``quiet``, ``jobs`` (None: :func:`default_jobs`).
+    ``t_start``, ``t_stop``, ``quiet``, ``jobs`` (None: :func:`default_jobs`), ``set`` (list of
+    ``name=value``: controller settings of every scenario, parsed by :func:`riapc.control.schema.parse`).
     """
     scenarios = load_scenarios(args.scenario or None, getattr(args, "t_start", None), getattr(args, "t_stop", None))
     changes = {}
@@ -243,6 +244,11 @@ def main(args: argparse.Namespace) -> int:
             changes["core"] = "numpy"
     if getattr(args, "core", None):
         changes["core"] = args.core
+    for item in getattr(args, "set", None) or ():  # --set name=value, parsed by the settings schema
+        name, sep, text = item.partition("=")
+        if not sep:
+            raise RunnerError(f"--set {item!r}: expected name=value, e.g. --set horizon=5 (riapc run --list-settings)")
+        changes[name.strip()] = schema.parse(name.strip(), text)
     if changes:
         scenarios = [dataclasses.replace(sc, controller_settings=sc.controller_settings.replace(**changes))
                      for sc in scenarios]

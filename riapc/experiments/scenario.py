@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from riapc.control import catalogue
+from riapc.control import catalogue, schema
 from riapc.control.settings import ControllerSettings
 from riapc.errors import RiapcError, ScenarioError
 from riapc.model import plant as pl
@@ -45,8 +45,9 @@ _TABLES = {
     "reference": {"kind", "waypoints", "segment_time", "dwell"},
     "plant": {"mass_scale", "length_scale", "payload_mass", "payload_offset", "friction", "substeps", "tau_max"},
     "disturbance": {"time", "kind", "size", "duration"},
-    "controller": {f.name for f in dataclasses.fields(ControllerSettings)},
 }
+#: The table whose keys are the settings schema's (riapc.control.schema), read when a file is parsed.
+_SETTINGS_TABLE = "controller"
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -225,18 +226,19 @@ def from_text(text: str, label: str = "<scenario>", path: Path | None = None) ->
 
 def from_dict(doc: dict[str, Any], label: str = "<scenario>", path: Path | None = None) -> Scenario:
     """Build a :class:`Scenario` from a parsed TOML document (see the module docstring)."""
+    tables = {**_TABLES, _SETTINGS_TABLE: {s.name for s in schema.schema(ControllerSettings)}}
     for key, value in doc.items():
-        if key not in _TABLES:
-            raise ScenarioError(f"{label}: unknown table [{key}]; expected one of {sorted(_TABLES)}")
+        if key not in tables:
+            raise ScenarioError(f"{label}: unknown table [{key}]; expected one of {sorted(tables)}")
         rows = value if key == "disturbance" else [value]
         if key == "disturbance" and not isinstance(value, list):
             raise ScenarioError(f"{label}: [disturbance] must be an array of tables ([[disturbance]])")
         for row in rows:
             if not isinstance(row, dict):
                 raise ScenarioError(f"{label}: [{key}] must be a table")
-            unknown = set(row) - _TABLES[key]
+            unknown = set(row) - tables[key]
             if unknown:
-                raise ScenarioError(f"{label}: [{key}] {sorted(unknown)[0]}: unknown key; expected one of {sorted(_TABLES[key])}")
+                raise ScenarioError(f"{label}: [{key}] {sorted(unknown)[0]}: unknown key; expected one of {sorted(tables[key])}")
     if "scenario" not in doc:
         raise ScenarioError(f"{label}: missing table [scenario]")
     sc = doc["scenario"]

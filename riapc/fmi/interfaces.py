@@ -33,16 +33,14 @@ A vector variable is declared once with ``size=JOINTS`` (or a fixed length) and 
 
 from __future__ import annotations
 
-import dataclasses
 import functools
-import math
-from typing import Any, Iterator
 
 import numpy as np
 
 from riapc.control import catalogue
 from riapc.control.settings import ControllerSettings
 from riapc.errors import FmuError
+from riapc.fmi.variables import JOINTS, TYPES, Interface, Var, base_name, settings_variables
 from riapc.model import robots
 from riapc.model.plant import DISTURBANCE_KINDS, MAX_SUBSTEPS
 from riapc.sim.simulate import TAU_ABSURD_NM
@@ -61,247 +59,6 @@ __all__ = [
     "by_model_name",
     "base_name",
 ]
-
-#: ``size`` of a per-joint vector variable.
-JOINTS = "joints"
-#: FMI 2.0 scalar types of the tables.
-TYPES = ("Real", "Integer", "Boolean", "String")
-_CAUSALITIES = ("input", "output", "parameter")
-_XYZ = "xyz"
-
-
-def base_name(name: str) -> str:
-    """``"tau_max[3]"`` -> ``"tau_max"`` (a scalar's name is its own base name)."""
-    return name.split("[", 1)[0]
-
-
-@dataclasses.dataclass(frozen=True)
-class Var:
-    """One FMU variable (a scalar, or a vector expanded to ``name[1..n]``).
-
-    Attributes
-    ----------
-    name : str
-        Base name (``"tau_max"``).
-    causality : {"input", "output", "parameter"}
-    type : {"Real", "Integer", "Boolean", "String"}
-    description : str
-        Text of the model description; a vector's element ``i`` gets ``", joint i"`` (``element
-        = "joint"``) or ``" x"``/``" y"``/``" z"`` (``element = "axis"``) appended.
-    feeds : str
-        Where the value goes or comes from (module docstring).
-    size : None, "joints" or int
-        None: scalar; :data:`JOINTS`: one element per joint; an int: that many elements.
-    unit, display_unit : str, optional
-        FMI unit names (keys of :data:`riapc.fmi.fmubuild.UNIT_DEFINITIONS`), Real only.
-    start : scalar, sequence or callable
-        Default value; a sequence gives one value per element; a callable is called with ``n``
-        (the number of joints) and returns the scalar or sequence.  ``None`` for a parameter fed
-        by ``settings.<field>`` of the controller: that field's ``ControllerSettings()`` default.
-    variability : str, optional
-        Default: ``"fixed"`` for parameters, ``"discrete"`` for non-Real outputs, none (FMI's
-        ``continuous``) for Real inputs/outputs.
-    low, high : float, optional
-        Accepted range of a parameter (checked at initialisation, by name), or the physical scale
-        of an input/output: ``|value| <= high`` else the step is refused (``low`` unused there).
-    low_open : bool
-        The parameter must be ``> low`` (not ``>= low``).
-    choices : tuple, optional
-        The accepted values of a String or Integer parameter.
-    """
-
-    name: str
-    causality: str
-    type: str
-    description: str
-    feeds: str
-    size: int | str | None = None
-    unit: str | None = None
-    display_unit: str | None = None
-    start: Any = None
-    variability: str | None = None
-    low: float | None = None
-    high: float | None = None
-    low_open: bool = False
-    choices: tuple[Any, ...] | None = None
-    element: str = "joint"
-
-    def __post_init__(self) -> None:
-        if self.causality not in _CAUSALITIES:
-            raise FmuError(f"{self.name}: causality must be one of {_CAUSALITIES}, got {self.causality!r}")
-        if self.type not in TYPES:
-            raise FmuError(f"{self.name}: type must be one of {TYPES}, got {self.type!r}")
-        if "[" in self.name or not self.name:
-            raise FmuError(f"{self.name!r}: a base name may not be empty or contain '['")
-        if self.size is not None and self.size != JOINTS and not (isinstance(self.size, int) and self.size >= 1):
-            raise FmuError(f"{self.name}: size must be None, {JOINTS!r} or an int >= 1, got {self.size!r}")
-        if (self.unit is not None or self.display_unit is not None) and self.type != "Real":
-            raise FmuError(f"{self.name}: only Real variables have units")
-
-    # ------------------------------------------------------------------ derived
-    @property
-    def is_vector(self) -> bool:
-        return self.size is not None
-
-    def length(self, n: int) -> int:
-        """Number of scalars for ``n`` joints (1 for a scalar)."""
-        return 1 if self.size is None else (n if self.size == JOINTS else int(self.size))
-
-    def names(self, n: int) -> list[str]:
-        """The scalar names: ``[name]`` or ``[name[1], ..., name[k]]``."""
-        if self.size is None:
-            return [self.name]
-        return [f"{self.name}[{i + 1}]" for i in range(self.length(n))]
-
-    def element_description(self, i: int | None) -> str:
-        """Description of element ``i`` (0-based; None for a scalar)."""
-        if i is None:
-            return self.description
-        if self.element == "axis":
-            return f"{self.description} {_XYZ[i]}"
-        return f"{self.description}, joint {i + 1}"
-
-    @property
-    def fmi_variability(self) -> str | None:
-        """The variability written to the model description (None: FMI's default, continuous)."""
-        if self.variability is not None:
-            return self.variability
-        if self.causality == "parameter":
-            return "fixed"
-        if self.type != "Real":
-            return "discrete"
-        return None
-
-    def start_values(self, n: int) -> list[Any]:
-        """One start value per scalar, of the variable's Python type."""
-        k = self.length(n)
-        start = self.start
-        if start is None and self.feeds.startswith("settings.") and self._settings_field() is not None:
-            start = getattr(ControllerSettings(), self._settings_field())
-        if callable(start):
-            start = start(n)
-        if start is None:
-            start = {"Real": 0.0, "Integer": 0, "Boolean": False, "String": ""}[self.type]
-        values = list(start) if isinstance(start, (list, tuple, np.ndarray)) else [start] * k
-        if len(values) != k:
-            raise FmuError(f"{self.name}: start has {len(values)} values, the variable has {k}")
-        cast = {"Real": float, "Integer": int, "Boolean": bool, "String": str}[self.type]
-        return [cast(v) for v in values]
-
-    def _settings_field(self) -> str | None:
-        name = self.feeds.split(".", 1)[1] if self.feeds.startswith("settings.") else None
-        if name is not None and name in {f.name for f in dataclasses.fields(ControllerSettings)}:
-            return name
-        return None
-
-    def check(self, value: Any, scalar: str) -> str | None:
-        """Why ``value`` is not acceptable for parameter ``scalar`` (None if it is).
-
-        Checks the type, finiteness, :attr:`low`/:attr:`high` and :attr:`choices`.
-        """
-        unit = f" {self.unit}" if self.unit else ""
-        if self.type == "Real":
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-                return f"parameter {scalar} = {value!r} is not a Real"
-            x = float(value)
-            if not math.isfinite(x):
-                return f"parameter {scalar} = {x!r} must be finite"
-        elif self.type == "Integer":
-            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-                return f"parameter {scalar} = {value!r} is not an Integer"
-            x = int(value)
-        elif self.type == "Boolean":
-            if not isinstance(value, (bool, np.bool_)):
-                return f"parameter {scalar} = {value!r} is not a Boolean"
-            return None
-        else:
-            if not isinstance(value, str):
-                return f"parameter {scalar} = {value!r} is not a String"
-            if self.choices is not None and value not in self.choices:
-                return f"parameter {scalar} = {value!r}: expected one of {', '.join(map(str, self.choices))}"
-            return None
-        if self.choices is not None and x not in self.choices:
-            return f"parameter {scalar} = {value!r}: expected one of {', '.join(map(str, self.choices))}"
-        lo, hi = self.low, self.high
-        if lo is not None and (x <= lo if self.low_open else x < lo):
-            rng = f"{'(' if self.low_open else '['}{lo:g}, {hi:g}]" if hi is not None else f"{'>' if self.low_open else '>='} {lo:g}"
-            return f"parameter {scalar} = {value!r} must be {'in ' if hi is not None else ''}{rng}{unit}"
-        if hi is not None and x > hi:
-            rng = f"{'(' if self.low_open else '['}{lo:g}, {hi:g}]" if lo is not None else f"<= {hi:g}"
-            return f"parameter {scalar} = {value!r} must be {'in ' if lo is not None else ''}{rng}{unit}"
-        return None
-
-
-@dataclasses.dataclass(frozen=True)
-class Interface:
-    """The interface of one FMU: its model name and its variables, in value-reference order.
-
-    Attributes
-    ----------
-    model_name : str
-        The FMU's ``modelName`` = ``modelIdentifier`` = the adapter's class name.
-    variables : tuple of Var
-    direct_feedthrough : bool, optional
-        ``False``: no output depends directly on an input (``dependencies=""`` on every output).
-    """
-
-    model_name: str
-    variables: tuple[Var, ...]
-    direct_feedthrough: bool | None = None
-
-    def __post_init__(self) -> None:
-        names = [v.name for v in self.variables]
-        dup = sorted({x for x in names if names.count(x) > 1})
-        if dup:
-            raise FmuError(f"{self.model_name}: variables declared twice: {dup}")
-
-    def __getitem__(self, name: str) -> Var:
-        for v in self.variables:
-            if v.name == name:
-                return v
-        raise KeyError(name)
-
-    def __contains__(self, name: object) -> bool:
-        return any(v.name == name for v in self.variables)
-
-    def __iter__(self) -> Iterator[Var]:
-        return iter(self.variables)
-
-    def scalars(self, n: int) -> list[tuple[str, Var, int | None]]:
-        """``(scalar name, Var, element index or None)`` of every scalar, in value-reference order."""
-        out: list[tuple[str, Var, int | None]] = []
-        for v in self.variables:
-            for i, name in enumerate(v.names(n)):
-                out.append((name, v, i if v.is_vector else None))
-        return out
-
-    def var_of(self, scalar: str) -> Var:
-        """The Var of a scalar name (``"tau_max[2]"`` -> ``tau_max``)."""
-        return self[base_name(scalar)]
-
-    def select(self, causality: str | None = None, feeds: str | None = None) -> list[Var]:
-        """The variables of a causality and/or whose ``feeds`` starts with ``feeds``."""
-        return [
-            v for v in self.variables
-            if (causality is None or v.causality == causality) and (feeds is None or v.feeds.startswith(feeds))
-        ]  # fmt: skip
-
-    def feeding(self, feeds: str) -> Var:
-        """The variable whose ``feeds`` is exactly ``feeds``."""
-        for v in self.variables:
-            if v.feeds == feeds:
-                return v
-        raise KeyError(feeds)
-
-    def with_variable(self, var: Var, index: int | None = None) -> "Interface":
-        """A copy with ``var`` inserted at ``index`` (default: appended, value references of the others unchanged)."""
-        vs = list(self.variables)
-        vs.insert(len(vs) if index is None else index, var)
-        return dataclasses.replace(self, variables=tuple(vs))
-
-    def with_model_name(self, model_name: str) -> "Interface":
-        return dataclasses.replace(self, model_name=model_name)
-
 
 # ============================================================================ defaults
 #: Physical scales: an input or a parameter beyond them is refused (|x| <= scale).
@@ -436,6 +193,9 @@ CONTROLLER = Interface(
     ),
     direct_feedthrough=False,
 )  # fmt: skip
+#: The ``settings.<field>`` rows take what they leave out from the settings schema (riapc.control.schema);
+#: a schema field marked ``fmu`` and missing here is appended.
+CONTROLLER = settings_variables(CONTROLLER)
 
 PLANT = Interface(
     "PUMA560Plant",
