@@ -68,9 +68,7 @@ class RIAPCController(slave.TableSlave, Fmi2Slave):
     # ---------------------------------------------------------------- building
     def _make(self, p: Mapping[str, Any]) -> Any:
         """A controller for the parameters ``p`` (raises SettingsError naming the field)."""
-        feeds = self._feeds(p, "settings")
-        if feeds.get("interpolation", "lm") != "lm":  # the native core implements lm only
-            feeds["core"] = "numpy"
+        feeds = self._feeds(p, "settings")  # core = "auto": native where it implements the settings, else numpy
         settings = ControllerSettings().replace(**feeds)
         reference = _reference(settings.sample_time) if self._feed(p, "controller.reference") == 0 else None
         return make_controller(self._feed(p, "controller.name"), robots.shared("puma560"), reference, settings)

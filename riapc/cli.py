@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from riapc.control import catalogue
+from riapc.control import catalogue, schema
 from riapc.errors import RiapcError
 from riapc.report.atomic import unusable_dir
 
@@ -127,9 +127,10 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--engine", choices=("fmu", "library"), default="fmu", help="through the FMUs (default) or the library")
     s.add_argument("--fmu", choices=("python", "native"), default="python",
                    help="which FMUs the fmu engine runs: the pythonfmu pair (default) or the native pair (no Python inside)")
-    s.add_argument("--core", choices=catalogue.CORES, default=None,
-                   help="controller core of the library engine: native (compiled, the default) or numpy (the reference)")
-    s.add_argument("--interpolation", choices=("lm", "lt", "lmt", "lmt_qp"), default=None,
+    s.add_argument("--core", choices=schema.of("core").choices, default=None,
+                   help="controller core of the library engine: auto (the default: native wherever it implements "
+                        "the settings, else numpy), native (compiled) or numpy (the reference)")
+    s.add_argument("--interpolation", choices=schema.of("interpolation").choices, default=None,
                    help="IAPC/RIAPC interpolation; lt, lmt, lmt_qp run on the numpy core (library engine or the "
                         "pythonfmu FMUs; not --fmu native); default: the scenario's")
     s.add_argument("--set", action="append", metavar="NAME=VALUE",

@@ -18,6 +18,7 @@ import pytest
 from riapc.control import riccati
 from riapc.control import tail as tl
 from riapc.control.perturbation import Controller, time_interpolation
+from riapc.control.factory import resolve_core
 from riapc.control.settings import ControllerSettings, SettingsError
 from riapc.control.state import ControllerState
 from riapc.errors import ControllerInputError
@@ -72,11 +73,15 @@ def test_interpolation_setting_values_and_core():
         assert numpy_settings(mode).interpolation == mode
     with pytest.raises(SettingsError, match="interpolation: expected one of"):
         ControllerSettings(core="numpy", interpolation="lqt")
-    for mode in MODES:  # the compiled core implements LM only: refused where settings are validated
-        with pytest.raises(SettingsError, match=f"^interpolation: '{mode}' runs on the numpy core only; set core = \"numpy\"$"):
-            ControllerSettings(interpolation=mode)
+    for mode in MODES:  # the compiled core implements LM only: an explicit native core is refused where
+        # settings are validated; core = "auto" (the default) resolves to numpy (issue 19)
+        with pytest.raises(SettingsError, match=f"^interpolation: '{mode}' runs on the numpy core only \\(the native "
+                                                "core implements \\['lm'\\]\\); set core = \"auto\" or \"numpy\"$"):
+            ControllerSettings(interpolation=mode, core="native")
         with pytest.raises(SettingsError, match="core"):
             numpy_settings(mode).replace(core="native")
+        assert resolve_core("riapc", ControllerSettings(interpolation=mode)) == "numpy"
+        assert resolve_core("riapc", ControllerSettings()) == "native"
 
 
 def test_scenario_file_takes_interpolation():
@@ -86,8 +91,9 @@ def test_scenario_file_takes_interpolation():
     base = '[scenario]\nname = "x"\nt_start = 4.7\nt_stop = 4.8\n[controller]\n'
     sc = scenario.from_text(base + 'interpolation = "lmt"\ncore = "numpy"\n')
     assert sc.controller_settings.interpolation == "lmt"
+    assert scenario.from_text(base + 'interpolation = "lmt"\n').controller_settings.core == "auto"  # numpy, resolved
     with pytest.raises(ScenarioError, match="interpolation.*core"):
-        scenario.from_text(base + 'interpolation = "lmt"\n')
+        scenario.from_text(base + 'interpolation = "lmt"\ncore = "native"\n')
 
 
 def test_controllers_without_interpolation_ignore_it(puma, ref):

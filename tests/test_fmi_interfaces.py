@@ -156,10 +156,12 @@ def test_controller_parameters_from_the_table(controller_fmu):
     with pytest.raises(KeyError, match="engine"):  # a caller's own refusal
         parameters.controller_parameters(ControllerSettings(input_weight=(1.0,) * 6), "riapc", refuse=lambda m: KeyError("engine " + m))
     assert parameters.controller_parameters(s, "riapc", variables=parameters.fmu_variables(controller_fmu)) == {**cp, "controller": "riapc"}
-    # interpolation != "lm" needs core = "numpy", which the FMU picks itself; core = "numpy" with lm it cannot express
-    assert parameters.controller_parameters(s.replace(interpolation="lmt", core="numpy"), "riapc")["interpolation"] == "lmt"
-    with pytest.raises(FmuScenarioError, match="core: the controller FMU has no such parameter"):
-        parameters.controller_parameters(s.replace(core="numpy"), "riapc")
+    # interpolation != "lm" runs on the numpy core, which core = "auto" (the FMU's) picks itself; an
+    # explicit core the FMU cannot express (it has no core parameter)
+    assert parameters.controller_parameters(s.replace(interpolation="lmt"), "riapc")["interpolation"] == "lmt"
+    for core in ("numpy", "native"):
+        with pytest.raises(FmuScenarioError, match="core: the controller FMU has no such parameter"):
+            parameters.controller_parameters(s.replace(core=core), "riapc")
     from riapc.fmi.cosim import FmuInstance
 
     inst = FmuInstance(controller_fmu, "cp")

@@ -7,23 +7,41 @@ import pinocchio as pin
 from riapc.control import catalogue
 from riapc.control.base import ControllerBase, ReferenceLike
 from riapc.control.settings import ControllerSettings
+from riapc.errors import SettingsError
 
 __all__ = ["make_controller", "resolve_core", "core_of"]
 
 
 def resolve_core(name: str, settings: ControllerSettings) -> str:
-    """The core that runs controller ``name`` with ``settings``.
+    """The core that runs controller ``name`` with ``settings`` (what a result records as ``core``).
 
-    ``settings.core`` names it; a controller with one implementation only (qp_mpc: numpy) runs on
-    that one whatever ``settings.core`` says.
+    ``settings.core = "auto"``: the native core when the catalogue entry has one and it implements
+    every setting's value (:meth:`ControllerSettings.native_limits` empty), else the entry's numpy
+    core.  An explicit core must implement the controller.
 
     Raises
     ------
     SettingsError
-        An unknown controller name.
+        An unknown controller name, or an explicit core the controller does not run on.
+
+    Examples
+    --------
+    >>> from riapc.control.settings import ControllerSettings
+from riapc.errors import SettingsError
+    >>> resolve_core("riapc", ControllerSettings()), resolve_core("riapc", ControllerSettings(interpolation="lmt"))
+    ('native', 'numpy')
+    >>> resolve_core("qp_mpc", ControllerSettings())
+    'numpy'
     """
     entry = catalogue.get(name)
-    return settings.core if settings.core in entry.implementations else entry.cores[0]
+    if settings.core == "auto":
+        if "native" in entry.implementations and not settings.native_limits():
+            return "native"
+        return "numpy" if "numpy" in entry.implementations else entry.cores[0]
+    if settings.core not in entry.implementations:
+        raise SettingsError(f"core: {name!r} runs on {list(entry.cores)} only, not {settings.core!r}; "
+                            "set core = \"auto\"")
+    return settings.core
 
 
 def make_controller(
@@ -31,8 +49,9 @@ def make_controller(
 ) -> ControllerBase:
     """A controller by its catalogue name (:func:`riapc.control.catalogue.names`).
 
-    ``settings.core`` picks the implementation (:func:`resolve_core`): "native" (default, the
-    compiled core) or "numpy" (the reference) for lq/lq_robust/iapc/riapc; qp_mpc is numpy only.
+    ``settings.core`` picks the implementation (:func:`resolve_core`): "auto" (default: the compiled
+    core wherever it implements the settings, else numpy), "native" or "numpy" for
+    lq/lq_robust/iapc/riapc; qp_mpc is numpy only.
     Every controller has ``step(t, q, qd, ref=None) -> (tau, StepInfo)``, ``reset()``,
     ``get_state()`` and ``set_state()`` (:class:`riapc.control.base.ControllerLike`).
 
@@ -50,8 +69,8 @@ def make_controller(
     Raises
     ------
     SettingsError
-        An unknown name (the message lists the catalogue) or settings that do not fit the model or
-        reference.
+        An unknown name (the message lists the catalogue), an explicit core that does not run it,
+        or settings that do not fit the model or reference.
 
     Examples
     --------

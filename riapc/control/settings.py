@@ -117,10 +117,11 @@ class ControllerSettings:
     qp_solver: str = setting(
         "osqp", "QP solver of the qp_mpc baseline: osqp or daqp.", choices=("osqp", "daqp"), native=False)
     core: str = setting(
-        "native", "Which implementation steps lq, lq_robust, iapc and riapc: native = the compiled C++ core "
-        "riapc._native (docs/native.md), numpy = the readable numpy reference it is tested against. Same numbers "
-        "(closed loops within 1e-9 rad) and the same ControllerState; qp_mpc always runs on numpy.",
-        choices=("native", "numpy"), native=False)
+        "auto", "Which implementation steps lq, lq_robust, iapc and riapc: auto = the native core wherever it "
+        "implements these settings, the numpy core otherwise (riapc.control.factory.resolve_core; the result "
+        "records the one used); native = the compiled C++ core riapc._native (docs/native.md); numpy = the "
+        "readable numpy reference it is tested against. Same numbers (closed loops within 1e-9 rad) and the same "
+        "ControllerState; qp_mpc runs on numpy only.", choices=("auto", "native", "numpy"), native=False)
     interpolation: str = setting(
         "lm", "Which solutions IAPC and RIAPC interpolate (paper section 3.3, docs/interpolation.md): lm = LQ + ML, "
         "the LP (11) (the paper's choice); lt = LQ + the tail (the previous step's plan shifted by one sample, "
@@ -131,8 +132,10 @@ class ControllerSettings:
 
     def __post_init__(self) -> None:
         fields.check(self)  # every field against its schema (type, range, choices), normalised
-        if self.interpolation != "lm" and self.core != "numpy":  # the compiled core implements LM only
-            raise SettingsError(f"interpolation: {self.interpolation!r} runs on the numpy core only; set core = \"numpy\"")
+        if self.core == "native":  # an explicit core must serve every setting (core = "auto" picks one that does)
+            for name, allowed in self.native_limits().items():
+                raise SettingsError(f"{name}: {getattr(self, name)!r} runs on the numpy core only (the native core "
+                                    f"implements {list(allowed)}); set core = \"auto\" or \"numpy\"")
         by_size = {size: {s.name: len(getattr(self, s.name)) for s in fields.fields_of(type(self)) if s.size == size}
                    for size in ("n", "2n")}
         if len(set(by_size["n"].values())) > 1:
@@ -144,6 +147,11 @@ class ControllerSettings:
                 raise SettingsError(f"{name}: expected {2 * n} values (stacked [q; v]), got {k}")
         if max(self.state_weight) <= 0:
             raise SettingsError("state_weight: V = 0 gives no LQ problem; at least one weight must be > 0")
+
+    def native_limits(self) -> dict[str, tuple[Any, ...]]:
+        """The settings whose value the native core does not implement, with the values it does
+        (empty: the native core can run these settings)."""
+        return {s.name: s.native for s in fields.fields_of(type(self)) if not s.native_supports(getattr(self, s.name))}
 
     @property
     def n_joints(self) -> int:

@@ -238,10 +238,8 @@ def main(args: argparse.Namespace) -> int:
     """
     scenarios = load_scenarios(args.scenario or None, getattr(args, "t_start", None), getattr(args, "t_stop", None))
     changes = {}
-    if getattr(args, "interpolation", None):  # the tail runs on the numpy core only (the pythonfmu FMU switches too)
+    if getattr(args, "interpolation", None):  # core = "auto" (the default) runs the tail on the numpy core
         changes["interpolation"] = args.interpolation
-        if args.interpolation != "lm":
-            changes["core"] = "numpy"
     if getattr(args, "core", None):
         changes["core"] = args.core
     for item in getattr(args, "set", None) or ():  # --set name=value, parsed by the settings schema

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from riapc.control.factory import make_controller
+from riapc.control.factory import make_controller, resolve_core
 from riapc.control.settings import ControllerSettings
 from riapc.errors import CosimParameterError
 from riapc.fmi import fmubuild
@@ -76,7 +76,7 @@ def overhead_benchmark(
             w = time.perf_counter()
             tr = simulate(ctrl, plant, ref, 0.0, t_stop)
             walls[core] = time.perf_counter() - w
-            if core == ControllerSettings().core:  # the core the controller FMU steps by default
+            if core == resolve_core(controller, ControllerSettings()):  # the core the controller FMU steps by default
                 lib = tr
         with CoSimulation(controller_fmu, plant_fmu, h=ref.h) as cs:
             w = time.perf_counter()

@@ -91,8 +91,6 @@ def controller_parameters(
         var = fed.get(f.name)
         if var is not None and _has(variables, var.name):
             out[var.name] = _plain(value) if var.is_vector else value
-        elif f.name == "core" and settings.interpolation != "lm":
-            continue  # interpolation != "lm" runs on the numpy core: the FMU switches to it itself
         elif value != getattr(default, f.name) and f.name not in IGNORED_SETTINGS:
             raise refuse(f"{f.name}: the controller FMU has no such parameter (only the default {getattr(default, f.name)!r})")
     return out
