@@ -6,7 +6,8 @@ Each run goes through the experiment engine (:mod:`riapc.experiments.engines`): 
 default of the CLI) or ``"library"``.
 
 Outputs in ``out`` (every file written atomically: temporary file + :func:`os.replace`):
-``summary.json``, ``summary.md``, one ``<scenario>_<controller>.csv`` per run, and the figures of
+``summary.json``, ``summary.md``, one ``<scenario>_<variant>.csv`` per run (the variant's label:
+the controller's name, or a ``[[variant]]`` table's label, :mod:`riapc.experiments.variants`), and the figures of
 :func:`riapc.report.plots.run_figures`.  A run that diverges keeps its partial trace, is marked
 ``"diverged": true`` and the others go on; :func:`main` then exits with status 1.
 """
@@ -29,6 +30,7 @@ from riapc.experiments.batch import EngineSpec, run_batch
 from riapc.experiments.engines import ENGINES, Outcome, steps_of
 from riapc.experiments.fmus import ensure_fmus, fmu_kind, fmu_parameters, fmu_variable_names
 from riapc.experiments.provenance import provenance, run_provenance
+from riapc.experiments.variants import Variant, of_controllers
 from riapc.report import plots
 from riapc.report.atomic import unusable_dir, write_atomic
 from riapc.report.progress import RunsProgress
@@ -78,24 +80,27 @@ def load_scenarios(names: Sequence[str | Path] | None = None, t_start: float | N
     return out
 
 
-def _controller_list(sc: scen.Scenario, controllers: Sequence[str] | None) -> tuple[str, ...]:
-    names = tuple(controllers) if controllers else sc.controllers
-    for c in names:
-        if c not in catalogue.names():
-            raise RunnerError(f"controller: unknown name {c!r}; expected some of {list(catalogue.names())}")
-    if len(set(names)) != len(names):
-        raise RunnerError(f"controller: repeated names in {list(names)}")
-    return names
+def _variant_list(sc: scen.Scenario, controllers: Sequence[str] | None) -> tuple[Variant, ...]:
+    """The variants to run on ``sc``: the named controllers (``--controller``), else the scenario's."""
+    if controllers:
+        for c in controllers:
+            if c not in catalogue.names():
+                raise RunnerError(f"controller: unknown name {c!r}; expected some of {list(catalogue.names())}")
+        if len(set(controllers)) != len(controllers):
+            raise RunnerError(f"controller: repeated names in {list(controllers)}")
+        return of_controllers(controllers)
+    return sc.variants or of_controllers(sc.controllers)
 
 
 def run_record(sc: scen.Scenario, controller: str, outcome: Outcome, engine: str,
-               fmu: str | None = None) -> dict[str, Any]:
-    """One run of ``summary.json``: ``scenario, controller``, the metrics of
+               fmu: str | None = None, variant: str | None = None) -> dict[str, Any]:
+    """One run of ``summary.json``: ``scenario, controller, variant`` (the label, default the
+    controller's name: :mod:`riapc.experiments.variants`), the metrics of
     :func:`riapc.sim.metrics.run_metrics` (NaN without rows), ``diverged``, ``error``,
     ``t_start``, ``t_stop``, ``rows``, and how it was made (:func:`riapc.experiments.provenance.run_provenance`):
     ``engine``, ``fmu`` (the FMU kind, None for the library engine), ``core``, ``interpolation``,
     ``settings``."""
-    rec: dict[str, Any] = {"scenario": sc.name, "controller": controller}
+    rec: dict[str, Any] = {"scenario": sc.name, "controller": controller, "variant": variant or controller}
     if outcome.metrics is not None:
         rec.update(outcome.metrics)
     else:
@@ -180,7 +185,10 @@ def run_scenarios(
     names = [s.name for s in loaded]
     if len(set(names)) != len(names):
         raise RunnerError(f"scenarios: repeated scenario names {names}; their output files would collide")
-    items = [(sc, c) for sc in loaded for c in _controller_list(sc, controllers)]
+    runs = [(sc, v) for sc in loaded for v in _variant_list(sc, controllers)]
+    items = [(dataclasses.replace(sc, controller_settings=v.settings(sc.controller_settings)) if v.overrides else sc,
+              v.controller) for sc, v in runs]  # each variant's settings (validated again)
+    tags = [v.label for _, v in runs]
     out = Path(out)
     why = unusable_dir(out)
     if why is not None:
@@ -197,13 +205,12 @@ def run_scenarios(
         for sc, c in items:
             fmu_parameters(sc, c, *variables)
     out.mkdir(parents=True, exist_ok=True)
-    labels = [f"{sc.name}/{c}" for sc, c in items]
+    labels = [f"{sc.name}/{tag}" for (sc, _), tag in zip(items, tags)]
     display = RunsProgress(labels, [steps_of(sc) for sc, _ in items], enabled=progress)
     done: dict[int, Outcome] = {}
 
     def finished(i: int, res: Outcome) -> None:
-        sc, name = items[i]
-        write_atomic(out / f"{sc.name}_{name}.csv", trace_table(res.trace))
+        write_atomic(out / f"{items[i][0].name}_{tags[i]}.csv", trace_table(res.trace))
         done[i] = res
         display.finish(i, res.status)
         if res.diverged:
@@ -216,10 +223,10 @@ def run_scenarios(
     doc: dict[str, Any] = {"engine": engine, "fmu": kind, "provenance": provenance(), "out": str(out), "runs": [],
                            "files": [], "figures": []}
     for i, (sc, name) in enumerate(items):
-        doc["runs"].append(run_record(sc, name, done[i], engine, kind))
-        doc["files"].append(str(out / f"{sc.name}_{name}.csv"))
-    if figures:
-        traces = {(sc.name, name): done[i].trace for i, (sc, name) in enumerate(items)}
+        doc["runs"].append(run_record(sc, name, done[i], engine, kind, tags[i]))
+        doc["files"].append(str(out / f"{sc.name}_{tags[i]}.csv"))
+    if figures:  # keyed by the variant label (the controller's name unless a [[variant]] says otherwise)
+        traces = {(sc.name, tags[i]): done[i].trace for i, (sc, _) in enumerate(items)}
         doc["figures"] = [str(p) for p in plots.run_figures(loaded, traces, out)]
     total = time.perf_counter() - wall
     sim = sum(r["sim_s"] for r in doc["runs"])
@@ -253,10 +260,12 @@ def main(args: argparse.Namespace) -> int:
     fmu = getattr(args, "fmu", "python")
     if args.engine == "fmu" and fmu == "native":
         for sc in scenarios:
-            if sc.controller_settings.interpolation != "lm":
-                raise FmuScenarioError(f"--fmu native: interpolation = {sc.controller_settings.interpolation!r}: the "
-                                       "native controller FMU implements lm only; use --fmu python or --engine library "
-                                       f"(scenario {sc.name!r})")
+            for v in _variant_list(sc, args.controller):
+                interp = v.settings(sc.controller_settings).interpolation
+                if interp != "lm":
+                    raise FmuScenarioError(f"--fmu native: interpolation = {interp!r}: the native controller FMU "
+                                           "implements lm only; use --fmu python or --engine library "
+                                           f"(scenario {sc.name!r}, variant {v.label!r})")
     jobs = getattr(args, "jobs", None)
     jobs = default_jobs() if jobs is None else jobs
     doc = run_scenarios(scenarios, args.controller, Path(args.out), engine=args.engine, progress=not args.quiet,
@@ -267,7 +276,7 @@ def main(args: argparse.Namespace) -> int:
     sim = sum(r["sim_s"] for r in doc["runs"])
     print(f"{len(doc['runs'])} runs, {sim:.1f} s simulated in {doc['wall_s_total']:.1f} s wall on {doc['jobs']} "
           f"process(es): {doc['realtime_factor']:.2f} x real time")
-    bad = [f"{r['scenario']}/{r['controller']}" for r in doc["runs"] if r.get("diverged")]
+    bad = [f"{r['scenario']}/{r['variant']}" for r in doc["runs"] if r.get("diverged")]
     if bad:
         print(f"riapc run: {len(bad)} run(s) diverged: {', '.join(bad)}; their partial traces are in {out} "
               "and marked \"diverged\" in summary.json", file=sys.stderr)

@@ -9,7 +9,9 @@ Layout (every table optional except ``[scenario]``; unknown keys are errors)::
     [plant]      mass_scale, length_scale, payload_mass [kg], payload_offset [m], friction, substeps,
                  tau_max [N m]   (the true plant's deviations from the controller's model)
     [[disturbance]]  time [s], kind, size [rad | rad/s | N m], duration [s]
-    [controller] any field of riapc.control.settings.ControllerSettings
+    [controller] any field of riapc.control.settings.ControllerSettings (docs/settings.md)
+    [[variant]]  label, controller, overrides = {setting = value, ...}  (riapc.experiments.variants;
+                 with [[variant]] tables and no controllers = [...], only the variants are compared)
 
 A malformed file raises :class:`ScenarioError` whose one-line message names the file, the key and
 the problem.
@@ -29,6 +31,7 @@ import pinocchio as pin
 from riapc.control import catalogue, schema
 from riapc.control.settings import ControllerSettings
 from riapc.errors import RiapcError, ScenarioError
+from riapc.experiments import variants
 from riapc.model import plant as pl
 from riapc.model import robots, trajectory
 
@@ -45,6 +48,7 @@ _TABLES = {
     "reference": {"kind", "waypoints", "segment_time", "dwell"},
     "plant": {"mass_scale", "length_scale", "payload_mass", "payload_offset", "friction", "substeps", "tau_max"},
     "disturbance": {"time", "kind", "size", "duration"},
+    "variant": {"label", "controller", "overrides"},
 }
 #: The table whose keys are the settings schema's (riapc.control.schema), read when a file is parsed.
 _SETTINGS_TABLE = "controller"
@@ -78,7 +82,10 @@ class Scenario:
     t_stop: float
     """End of the run [s]."""
     controllers: tuple[str, ...]
-    """Controllers this scenario compares."""
+    """The controller of each variant this scenario compares."""
+    variants: tuple[variants.Variant, ...] = ()
+    """What this scenario compares: one variant per name of ``controllers`` (label = the name) and one
+    per ``[[variant]]`` table (:mod:`riapc.experiments.variants`); empty: :attr:`controllers` plain."""
     initial_offset: tuple[float, ...] | None = None
     """(n,) offset added to the reference position at ``t_start`` to start the plant from [rad]
     (None: start on the reference; a sweep sample sets it)."""
@@ -230,9 +237,9 @@ def from_dict(doc: dict[str, Any], label: str = "<scenario>", path: Path | None 
     for key, value in doc.items():
         if key not in tables:
             raise ScenarioError(f"{label}: unknown table [{key}]; expected one of {sorted(tables)}")
-        rows = value if key == "disturbance" else [value]
-        if key == "disturbance" and not isinstance(value, list):
-            raise ScenarioError(f"{label}: [disturbance] must be an array of tables ([[disturbance]])")
+        rows = value if key in ("disturbance", "variant") else [value]
+        if key in ("disturbance", "variant") and not isinstance(value, list):
+            raise ScenarioError(f"{label}: [{key}] must be an array of tables ([[{key}]])")
         for row in rows:
             if not isinstance(row, dict):
                 raise ScenarioError(f"{label}: [{key}] must be a table")
@@ -339,14 +346,18 @@ def from_dict(doc: dict[str, Any], label: str = "<scenario>", path: Path | None 
     t_start = _get(sc, "t_start", float, 0.0, w)
     t_stop = _get(sc, "t_stop", float, reference.duration, w)
     _check_span(t_start, t_stop, reference, label)
-    controllers = tuple(_get(sc, "controllers", list, list(catalogue.default_names()), w))
+    tables = doc.get("variant", [])
+    controllers = tuple(_get(sc, "controllers", list, [] if tables else list(catalogue.default_names()), w))
     for c in controllers:
         if c not in catalogue.names():
             raise ScenarioError(f"{w}.controllers: unknown controller {c!r}; expected some of {list(catalogue.names())}")
+    found = variants.of_controllers(controllers) + tuple(
+        variants.from_table(row, settings, f"{label}: [[variant]] #{i + 1}") for i, row in enumerate(tables))
+    variants.check_labels(found, label)
     return Scenario(
         name=name, description=description, path=path, controller_model=model, plant_model=plant_model,
         reference=reference, controller_settings=settings, plant_settings=plant_settings,
         plant_params={"mass_scale": mass_scale, "length_scale": length_scale, "payload_mass": payload_mass,
                       "payload_offset": payload_offset.tolist(), "friction": friction, "substeps": substeps},
-        t_start=t_start, t_stop=t_stop, controllers=controllers,
+        t_start=t_start, t_stop=t_stop, controllers=tuple(v.controller for v in found), variants=found,
     )

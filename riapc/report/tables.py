@@ -64,7 +64,7 @@ def _fmt(x: Any, spec: str) -> str:
 def format_summary(doc: Mapping[str, Any]) -> str:
     """The runs of a summary document as a markdown table (joints :data:`TABLE_JOINTS`).
 
-    Columns: scenario, controller, max |e| [rad], growth [rad], rms [rad] of each shown joint,
+    Columns: scenario, controller (the variant's label), max |e| [rad], growth [rad], rms [rad] of each shown joint,
     saturated steps, bound violations, infeasible steps, rho_max, wall time [s].
     """
     runs = list(doc.get("runs", []))
@@ -76,7 +76,7 @@ def format_summary(doc: Mapping[str, Any]) -> str:
     head += ["saturated steps", "bound violations", "infeasible steps", "rho_max", "wall [s]"]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
     for r in runs:
-        name = r["controller"] + (" (diverged)" if r.get("diverged") else "")
+        name = r.get("variant", r["controller"]) + (" (diverged)" if r.get("diverged") else "")
         row = [r["scenario"], name]
         for key in ("max_abs_error_rad", "max_error_growth_rad", "rms_error_rad"):
             row += [_fmt(r[key][j - 1], ".4f") for j in joints]
