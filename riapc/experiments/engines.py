@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections import OrderedDict
 from pathlib import Path
 from typing import Any, Callable, Mapping, Protocol, Sequence
 
@@ -61,6 +62,25 @@ class Engine(Protocol):
         """Free what the engine holds."""
 
 
+#: Controllers a reusing library engine keeps (a sweep worker: one per variant it steps) [-].
+MAX_KEPT_CONTROLLERS = 16
+
+
+class _Same:
+    """A dictionary key part that is one object itself (equal only to the same object, which it keeps alive)."""
+
+    __slots__ = ("obj",)
+
+    def __init__(self, obj: Any) -> None:
+        self.obj = obj
+
+    def __hash__(self) -> int:
+        return id(self.obj)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, _Same) and other.obj is self.obj
+
+
 class LibraryEngine:
     """Closed loops in the library (:func:`riapc.sim.simulate.simulate`).
 
@@ -68,27 +88,37 @@ class LibraryEngine:
     ----------
     reuse_controllers : bool
         Keep each controller (per name and controller side of the scenario: model, reference and
-        settings objects) and ``reset()`` it before each run, instead of building a new one (what
-        a sweep worker does between samples).
+        settings) and ``reset()`` it before each run, instead of building a new one (what a sweep
+        worker does between samples); at most ``max_kept``, the least recently used dropped.
+    max_kept : int
     """
 
     name = "library"
 
-    def __init__(self, reuse_controllers: bool = False) -> None:
+    def __init__(self, reuse_controllers: bool = False, max_kept: int = MAX_KEPT_CONTROLLERS) -> None:
         self.reuse_controllers = bool(reuse_controllers)
-        self._controllers: dict[tuple[Any, ...], tuple[Controller, tuple[Any, ...]]] = {}
+        self.max_kept = int(max_kept)
+        self._controllers: OrderedDict[tuple[Any, ...], Controller] = OrderedDict()
 
     def controller(self, sc: Scenario, name: str) -> Controller:
-        """The controller ``name`` for the controller side of ``sc`` (reset when re-used)."""
+        """The controller ``name`` for the controller side of ``sc`` (reset when re-used).
+
+        Kept controllers are keyed by what they are built from: the name, the model and reference
+        objects (by identity: a sweep worker keeps one base scenario) and the settings (by value,
+        so every variant of a sweep has its own); the least recently used beyond ``max_kept`` is
+        dropped.
+        """
         if not self.reuse_controllers:
             return make_controller(name, sc.controller_model, sc.reference, sc.controller_settings)
-        pinned = (sc.controller_model, sc.reference, sc.controller_settings)  # keeps the ids of the key valid
-        key = (name, *map(id, pinned))
-        hit = self._controllers.get(key)
-        if hit is None:
-            hit = self._controllers[key] = (make_controller(name, *pinned), pinned)
-        hit[0].reset()
-        return hit[0]
+        key = (name, _Same(sc.controller_model), _Same(sc.reference), sc.controller_settings)
+        ctrl = self._controllers.get(key)
+        if ctrl is None:
+            ctrl = self._controllers[key] = make_controller(name, sc.controller_model, sc.reference, sc.controller_settings)
+            while len(self._controllers) > self.max_kept:
+                self._controllers.popitem(last=False)
+        self._controllers.move_to_end(key)
+        ctrl.reset()
+        return ctrl
 
     def run(self, scenario: Scenario, controller: str, progress: Progress | None = None) -> Trace:
         """One closed-loop run; ``progress(done_steps, total_steps)`` every 100 steps.

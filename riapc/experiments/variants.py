@@ -22,7 +22,7 @@ from riapc.control import catalogue, schema
 from riapc.control.settings import ControllerSettings
 from riapc.errors import RiapcError, ScenarioError
 
-__all__ = ["Variant", "from_table", "of_controllers", "check_labels", "LABEL_RE"]
+__all__ = ["Variant", "from_table", "of_controllers", "check_labels", "grid", "LABEL_RE"]
 
 #: A label is a file-name part: letters, digits, ``_``, ``-``, ``.``, ``+``, ``=``.
 LABEL_RE = re.compile(r"[A-Za-z0-9_.+=-]{1,80}")
@@ -41,11 +41,14 @@ class Variant:
         A catalogue name.
     overrides : tuple of (str, value)
         Settings changed from the scenario's ``[controller]`` table, validated by the schema.
+    plant : tuple of (str, float)
     """
 
     label: str
     controller: str
     overrides: tuple[tuple[str, Any], ...] = ()
+    plant: tuple[tuple[str, float], ...] = ()
+    """A sweep grid point's fixed values of plant distribution keys (``[axes] mass_scale = [...]``)."""
 
     def settings(self, base: ControllerSettings) -> ControllerSettings:
         """``base`` with the overrides (validated again)."""
@@ -99,3 +102,36 @@ def check_labels(variants: Sequence[Variant], where: str, error: type[RiapcError
         if v.label in seen:
             raise error(f"{where}: two variants are labelled {v.label!r}; give each [[variant]] its own label")
         seen.add(v.label)
+
+
+def _text(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def grid(bases: Sequence[Variant], axes: Sequence[tuple[str, Sequence[Any]]], plant_keys: Sequence[str]) -> tuple[Variant, ...]:
+    """Every base variant crossed with every point of the grid ``axes`` (``(key, values)``, the first
+    axis slowest); a key of ``plant_keys`` becomes a fixed plant value, any other a setting override
+    (the axis wins over the base's own).  Labels: ``<base label>+<key>=<value>...`` (no axes: the
+    bases unchanged).
+
+    Examples
+    --------
+    >>> [v.label for v in grid(of_controllers(["iapc"]), [("horizon", [5, 10])], ())]
+    ['iapc+horizon=5', 'iapc+horizon=10']
+    """
+    if not axes:
+        return tuple(bases)
+    points: list[list[tuple[str, Any]]] = [[]]
+    for key, values in axes:
+        points = [p + [(key, v)] for p in points for v in values]
+    out = []
+    for b in bases:
+        for p in points:
+            sets = dict(b.overrides)
+            sets.update((k, v) for k, v in p if k not in plant_keys)
+            label = b.label + "".join(f"+{k}={_text(v)}" for k, v in p)
+            out.append(Variant(label, b.controller, tuple(sorted(sets.items())),
+                               tuple((k, float(v)) for k, v in p if k in plant_keys)))
+    return tuple(out)

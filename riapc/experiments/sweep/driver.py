@@ -9,6 +9,7 @@ arrives (one commit per row); a second run of the same sweep skips the rows alre
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import hashlib
 import sys
 import time
@@ -23,9 +24,10 @@ from riapc.experiments.provenance import run_provenance
 from riapc.experiments.sweep.cluster import cancel, finish, make_client
 from riapc.experiments.sweep.outputs import write_outputs
 from riapc.experiments.sweep.sampling import sample_parameters
-from riapc.experiments.sweep.spec import SweepError, SweepSpec, base_scenario, load_sweep
+from riapc.experiments.sweep.spec import PER_LINK_DEFAULT, Distribution, SweepError, SweepSpec, base_scenario, load_sweep
 from riapc.experiments.sweep.store import DB_NAME, columns, identity, insert, make_row, open_db, read_status
 from riapc.experiments.sweep.worker import run_task
+from riapc.experiments.variants import Variant
 from riapc.report.atomic import unusable_dir
 from riapc.report.progress import progress_bar
 
@@ -108,7 +110,9 @@ def run_sweep(
         raise SweepError(f"--out: {why}")
     out = Path(out)
     base = base_scenario(spec)
-    controllers = list(spec.controllers)
+    labels = list(spec.labels)  # the variants: each controller crossed with the [axes] grid
+    variant = {lab: spec.variant(lab) for lab in labels}
+    settings = {lab: v.settings(base.controller_settings) for lab, v in variant.items()}
     n, m = base.controller_model.nv, len(base.disturbances)
     if engine == "fmu":
         for key in ("mass_scale", "inertia_scale", "length_scale"):
@@ -116,16 +120,16 @@ def run_sweep(
             if d is not None and (d.per_link or key == "inertia_scale"):
                 raise SweepError(f"[distributions] {key}: --engine fmu has one mass_scale (mass and inertia) and one "
                                  "length_scale for every link; use per_link = false, no inertia_scale, or --engine library")
-        for c in controllers:
-            fmu_parameters(base, c)
+        for lab, v in variant.items():
+            fmu_parameters(dataclasses.replace(base, controller_settings=settings[lab]), v.controller)
     cols = columns(n, m)
     names = [c for c, _ in cols]
     ident = identity(spec, engine)
     db_path = out / DB_NAME
     done = read_status(db_path, cols, ident)  # creates nothing
-    todo = [(i, c) for i in range(spec.samples) for c in controllers
+    todo = [(i, c) for i in range(spec.samples) for c in labels
             if (i, c) not in done or (retry_errors and done[(i, c)] == "error")]
-    params = {i: sample_parameters(spec, i, base) for i in sorted({i for i, _ in todo})}
+    params = {(i, c): _sample(spec, i, base, variant[c]) for i, c in todo}
     shash = hashlib.sha256(f"{spec.scenario_text}|{spec.t_start}|{spec.t_stop}".encode()).hexdigest()[:16]
     own = cluster = None
     if todo and client is None:  # an unreachable scheduler fails here, before anything is written
@@ -140,15 +144,16 @@ def run_sweep(
             c_fmu, p_fmu = fmus if fmus is not None else ensure_fmus(out)
             task_fmus = (str(Path(c_fmu).resolve()), str(Path(p_fmu).resolve()))
             kind = fmu_kind(c_fmu)
-        how = {c: run_provenance(c, base.controller_settings, engine, kind) for c in controllers}
+        how = {c: run_provenance(variant[c].controller, settings[c], engine, kind) for c in labels}
         out.mkdir(parents=True, exist_ok=True)
         db = open_db(db_path, cols, ident)
-        write_outputs(db_path, spec, names, controllers, out, False)  # from now on the summary says what is done
+        write_outputs(db_path, spec, names, labels, out, False)  # from now on the summary says what is done
         if todo:
             for i, c in todo:
-                task = {"sample": i, "controller": c, "engine": engine, "scenario_text": spec.scenario_text,
+                task = {"sample": i, "controller": variant[c].controller, "overrides": list(variant[c].overrides),
+                        "engine": engine, "scenario_text": spec.scenario_text,
                         "scenario_label": spec.scenario_label, "scenario_hash": shash, "t_start": spec.t_start,
-                        "t_stop": spec.t_stop, "params": params[i], "fmus": task_fmus}
+                        "t_stop": spec.t_stop, "params": params[(i, c)], "fmus": task_fmus}
                 fut = client.submit(run_task, task, key=f"riapc-sweep-{i}-{c}-{uuid.uuid4().hex[:8]}", pure=False,
                                     retries=0)
                 futures[fut] = (i, c)
@@ -162,12 +167,12 @@ def run_sweep(
                 except Exception as exc:  # noqa: BLE001 - a killed worker, a cancelled task: recorded, go on
                     res = {"status": "error", "error": f"{type(exc).__name__}: {exc}".splitlines()[0], "metrics": None,
                            "wall_s": None, "worker": None}
-                row = make_row(i, c, params[i], res, how[c])
+                row = make_row(i, c, params[(i, c)], res, how[c])
                 insert(db, row, res.get("provenance"))
                 new_rows += 1
                 bar.update(1)
                 if time.monotonic() - written >= OUTPUT_EVERY_S:
-                    write_outputs(db_path, spec, names, controllers, out, False)
+                    write_outputs(db_path, spec, names, labels, out, False)
                     written = time.monotonic()
                 if on_result is not None:
                     on_result(row)
@@ -178,7 +183,7 @@ def run_sweep(
         cancel(client, futures)
         finish(db, own, cluster, bar)
         if db is not None:
-            write_outputs(db_path, spec, names, controllers, out, figures)
+            write_outputs(db_path, spec, names, labels, out, figures)
         raise
     except BaseException:
         cancel(client, futures)
@@ -186,9 +191,18 @@ def run_sweep(
         raise
     cancel(client, futures)
     finish(db, own, cluster, bar)
-    summary = write_outputs(db_path, spec, names, controllers, out, figures)
+    summary = write_outputs(db_path, spec, names, labels, out, figures)
     summary.update(interrupted=interrupted, new_rows=new_rows, out=str(out))
     return summary
+
+
+def _sample(spec: SweepSpec, i: int, base: Any, variant: Variant) -> dict[str, Any]:
+    """Sample ``i``'s parameters for ``variant``: its grid point's plant values fixed, the other
+    keys drawn as for every variant (each key has its own random stream: common random numbers)."""
+    if not variant.plant:
+        return sample_parameters(spec, i, base)
+    fixed = {k: Distribution("fixed", (("value", v),), PER_LINK_DEFAULT.get(k, False)) for k, v in variant.plant}
+    return sample_parameters(dataclasses.replace(spec, distributions={**spec.distributions, **fixed}), i, base)
 
 
 def main(args: argparse.Namespace) -> int:

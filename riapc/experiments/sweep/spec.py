@@ -21,6 +21,16 @@ samples, a seed and the distributions of the true plant's deviations::
     disturbance_jitter = {kind = "normal", mean = 0.0, std = 0.05}            # [s] added to each time
     initial_offset = {kind = "normal", mean = 0.0, std = 0.005}               # [rad] added to q(t_start)
 
+    [axes]                           # optional: a grid crossed with every sample (common random numbers)
+    horizon = [5, 10, 20]            # any scalar ControllerSettings field (docs/settings.md)
+    ml_input_factor = [1e2, 1e4, 1e6]
+    mass_scale = [0.9, 1.1]          # or a key above: that fixed value at the grid point
+
+Each controller (or variant of the base scenario) crossed with each grid point is one variant,
+labelled ``<controller>+horizon=5+ml_input_factor=100+mass_scale=0.9``; the results database,
+``results.csv``, ``sweep_summary.json`` and the figures are keyed by the label (its ``controller``
+column holds it), so a resumed sweep with more grid values computes only the new ones.
+
 Kinds: ``{kind = "uniform", low, high}``, ``{kind = "normal", mean, std}``, ``{kind = "fixed",
 value}``.  ``per_link`` (mass_scale, inertia_scale, length_scale, initial_offset) draws one value
 per joint instead of one shared value; default true for mass_scale, inertia_scale and
@@ -37,9 +47,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from riapc.control import catalogue
+from riapc.control import catalogue, schema
 from riapc.errors import SweepError
 from riapc.experiments import scenario as scen
+from riapc.experiments.variants import Variant, check_labels, grid, of_controllers
 
 __all__ = ["SweepError", "KEYS", "MAX_SAMPLES", "Distribution", "SweepSpec", "load_sweep", "from_dict", "base_scenario",
            "scenario_from_text"]
@@ -142,6 +153,23 @@ class SweepSpec:
     """Key of :data:`KEYS` -> distribution."""
     path: Path | None = None
     """Where the sweep was read from."""
+    axes: tuple[tuple[str, tuple[Any, ...]], ...] = ()
+    """The grid: ``(key, values)`` per ``[axes]`` entry, a setting or a plant key of :data:`KEYS`."""
+    variants: tuple[Variant, ...] = ()
+    """What each sample runs: every controller (or base scenario variant) crossed with the grid
+    (:func:`riapc.experiments.variants.grid`); rows, summaries and figures are keyed by the label."""
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        """The variant labels (the controllers' names for a sweep without axes)."""
+        return tuple(v.label for v in self.variants) or self.controllers
+
+    def variant(self, label: str) -> Variant:
+        """The variant of ``label``."""
+        for v in self.variants:
+            if v.label == label:
+                return v
+        return Variant(label, label)
 
 
 def load_sweep(path: str | Path) -> SweepSpec:
@@ -179,8 +207,8 @@ def from_dict(doc: Mapping[str, Any], label: str = "<sweep>", path: Path | None 
     before anything runs.
     """
     for key in doc:
-        if key not in ("sweep", "distributions"):
-            raise SweepError(f"{label}: unknown table [{key}]; expected [sweep] and [distributions]")
+        if key not in ("sweep", "distributions", "axes"):
+            raise SweepError(f"{label}: unknown table [{key}]; expected [sweep], [distributions] and [axes]")
     if "sweep" not in doc or not isinstance(doc["sweep"], dict):
         raise SweepError(f"{label}: missing table [sweep]")
     sw = doc["sweep"]
@@ -241,9 +269,46 @@ def from_dict(doc: Mapping[str, Any], label: str = "<sweep>", path: Path | None 
         raise
     except ValueError as exc:
         raise SweepError(f"{w} scenario: {exc}") from None
-    if not spec.controllers:
-        spec = dataclasses.replace(spec, controllers=tuple(base.controllers))
-    return spec
+    bases = of_controllers(spec.controllers) if spec.controllers else (base.variants or of_controllers(base.controllers))
+    axes = _axes(doc.get("axes", {}), base, label)
+    found = grid(bases, axes, KEYS)
+    for v in found:
+        try:
+            v.settings(base.controller_settings)
+        except ValueError as exc:
+            raise SweepError(f"{label}: variant {v.label!r}: {exc}") from None
+    check_labels(found, label, SweepError)
+    return dataclasses.replace(spec, controllers=tuple(v.controller for v in bases), axes=axes, variants=found)
+
+
+def _axes(table: Any, base: scen.Scenario, label: str) -> tuple[tuple[str, tuple[Any, ...]], ...]:
+    """The ``[axes]`` table: each key a scalar controller setting (values parsed by the schema) or a
+    plant key of :data:`KEYS` (finite numbers), each value a non-empty list."""
+    if not isinstance(table, dict):
+        raise SweepError(f"{label}: [axes] must be a table such as {{horizon = [5, 10, 20]}}")
+    settings = {s.name: s for s in schema.schema(type(base.controller_settings))}
+    out = []
+    for key, values in table.items():
+        w = f"{label}: [axes] {key}"
+        if not isinstance(values, list) or not values:
+            raise SweepError(f"{w}: expected a non-empty list of values, got {values!r}")
+        if key in KEYS:
+            for x in values:
+                if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+                    raise SweepError(f"{w}: expected finite numbers, got {x!r}")
+            vals = tuple(float(x) for x in values)
+        elif key in settings and settings[key].kind != "vector":
+            try:
+                vals = tuple(settings[key].validate(x) for x in values)
+            except ValueError as exc:
+                raise SweepError(f"{w}: {exc}") from None
+        else:
+            scalars = [n for n, s in settings.items() if s.kind != "vector"]
+            raise SweepError(f"{w}: unknown axis; expected a scalar controller setting {scalars} or a plant key {list(KEYS)}")
+        if len(set(vals)) != len(vals):
+            raise SweepError(f"{w}: repeated values in {values!r}")
+        out.append((key, vals))
+    return tuple(out)
 
 
 def scenario_from_text(text: str, label: str, t_start: float | None, t_stop: float | None,

@@ -7,6 +7,7 @@ pair of FMU instances, ``fmi2Reset`` between samples).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import threading
 import time
@@ -59,7 +60,8 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
     Parameters
     ----------
     task : mapping
-        ``sample`` int, ``controller`` str, ``engine`` ("library" | "fmu"), ``scenario_text``,
+        ``sample`` int, ``controller`` str, ``overrides`` (optional: ``[(setting, value), ...]`` of
+        the variant), ``engine`` ("library" | "fmu"), ``scenario_text``,
         ``scenario_label``, ``scenario_hash``, ``t_start``, ``t_stop`` [s] (or None), ``params``
         (:func:`riapc.experiments.sweep.sample_parameters`), ``fmus`` ((controller_fmu, plant_fmu)
         paths, fmu engine).
@@ -82,6 +84,8 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
             base = cache[skey] = scenario_from_text(task["scenario_text"], task["scenario_label"],
                                                     task["t_start"], task["t_stop"])
         sc = apply_sample(base, task["params"])
+        if task.get("overrides"):  # the variant's settings (a sweep grid point); its plant values are in params
+            sc = dataclasses.replace(sc, controller_settings=sc.controller_settings.replace(**dict(task["overrides"])))
         res = run_one(_engine(task, cache), sc, task["controller"])
         status, metrics = res.status, res.metrics
         if res.error is not None:
