@@ -3,7 +3,11 @@
 Everything a user or a host can get wrong (a setting, a scenario file, a reference, a controller
 input, an FMU parameter or call, a sweep file) raises a subclass of :class:`RiapcError`; the CLI
 turns exactly these (and file errors) into one-line messages with exit status 2.  Any other
-exception is a bug in riapc and keeps its traceback.
+exception is a bug in riapc and keeps its traceback.  The two errors that carry a partial trace
+live beside the trace they carry and are under this root too, also ``RuntimeError`` for older
+callers: :class:`riapc.sim.simulate.DivergenceError` (the closed loop left the meaningful range)
+and :class:`riapc.fmi.calls.CosimError` (a co-simulation that cannot go on; an
+:class:`FmuError`), with ``FmiCallError`` and ``StepDiscarded`` below it.
 """
 
 from __future__ import annotations

@@ -118,3 +118,29 @@ def test_the_cpp_reader_knows_exactly_the_catalogues_native_controllers() -> Non
                 native._native.Core(model, name, text, None, None, None, 0.0)
     with pytest.raises(RiapcError, match="native core does not implement 'qp_mpc'"):
         native.NativeController("qp_mpc", robots.puma560(), None, ControllerSettings())
+
+
+def test_one_exception_root() -> None:
+    """Every exception class riapc defines is under RiapcError (issue 19, item 5); the two that carry a
+    trace stay RuntimeErrors too."""
+    import importlib
+    import inspect
+
+    from riapc.fmi import calls
+    from riapc.sim.simulate import DivergenceError
+
+    found = []
+    for path in sorted((ROOT / "riapc").rglob("*.py")):
+        name = ".".join(path.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__")
+        if name.endswith("__main__"):
+            continue
+        try:
+            module = importlib.import_module(name)
+        except ImportError:  # optional dependencies (dask, fmpy) of a module not installed here
+            continue
+        found += [c for _, c in inspect.getmembers(module, inspect.isclass)
+                  if issubclass(c, BaseException) and c.__module__ == name]
+    assert len(found) > 20
+    assert [c for c in found if not issubclass(c, RiapcError)] == []
+    for cls in (DivergenceError, calls.CosimError, calls.FmiCallError, calls.StepDiscarded):
+        assert issubclass(cls, RiapcError) and issubclass(cls, RuntimeError)

@@ -34,7 +34,7 @@ from fmpy.fmi2 import (
     fmi2CallbackLoggerTYPE,
 )
 
-from riapc.errors import CosimParameterError
+from riapc.errors import CosimParameterError, FmuError
 from riapc.fmi import description
 from riapc.sim.simulate import Trace
 
@@ -47,8 +47,11 @@ def _label(status: int) -> str:
     return STATUS_LABELS[status] if 0 <= status < len(STATUS_LABELS) else f"illegal status {status}"
 
 
-class CosimError(RuntimeError):
-    """A co-simulation that cannot go on; ``trace`` holds the rows computed before (or None)."""
+class CosimError(FmuError, RuntimeError):
+    """A co-simulation that cannot go on; ``trace`` holds the rows computed before (or None).
+
+    Under :class:`riapc.errors.RiapcError` (the one root) through :class:`~riapc.errors.FmuError`;
+    still a ``RuntimeError`` for callers that catch that."""
 
     def __init__(self, message: str, trace: Trace | None = None) -> None:
         super().__init__(message)

@@ -26,7 +26,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from riapc.errors import PlantStepError, RiccatiError, RunnerError
+from riapc.errors import PlantStepError, RiapcError, RiccatiError, RunnerError
 
 __all__ = ["Trace", "simulate", "DivergenceError", "TAU_ABSURD_NM", "NUMERICAL_FAILURES"]
 
@@ -37,8 +37,11 @@ TAU_ABSURD_NM = 1.0e6
 NUMERICAL_FAILURES: tuple[type[BaseException], ...] = (RiccatiError, np.linalg.LinAlgError, FloatingPointError)
 
 
-class DivergenceError(RuntimeError):
-    """The closed loop left the physically meaningful range; ``trace`` holds what was computed."""
+class DivergenceError(RiapcError, RuntimeError):
+    """The closed loop left the physically meaningful range; ``trace`` holds what was computed.
+
+    Under :class:`riapc.errors.RiapcError` (the one root); still a ``RuntimeError`` for callers
+    that catch that."""
 
     def __init__(self, message: str, trace: "Trace") -> None:
         super().__init__(message)

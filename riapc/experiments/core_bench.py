@@ -1,6 +1,8 @@
 """Per-step cost of the native core against the numpy core, in one process, on the same states.
 
-    python native/bench.py [--steps N] [--horizons 5 10 20 50 200] [--controllers riapc ...] [--json FILE]
+    python -m riapc.experiments.core_bench [--steps N] [--horizons 5 10 20 50 200] [--controllers riapc ...] [--json FILE]
+
+(beside ``riapc bench``, riapc/experiments/bench.py, which measures every controller the same way).
 
 Method (the same as ``riapc bench``): one closed-loop run of RIAPC through a 0.2 rad position jump
 (joints 2 and 3 at 4.8 s, from 4.7 s) records the measured states; then every (controller,
@@ -24,7 +26,7 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from riapc.control import native
+from riapc.control import catalogue, native
 from riapc.control.factory import make_controller
 from riapc.control.settings import ControllerSettings
 from riapc.model import plant as pl
@@ -51,7 +53,7 @@ def run(horizons=(5, 10, 20, 50, 200), controllers=("riapc",), steps: int = 1500
     rows = []
     for name in controllers:
         for nc in horizons:
-            for core in ("native", "numpy"):
+            for core in catalogue.get(name).cores:
                 s = ControllerSettings(horizon=nc, core=core)
                 rows.append({"controller": name, "horizon": nc, "core": core,
                              "ctrl": make_controller(name, model, ref, s), "times": []})
@@ -76,15 +78,16 @@ def run(horizons=(5, 10, 20, 50, 200), controllers=("riapc",), steps: int = 1500
         out.append({**row, "median_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99)),
                     "max_us": float(us.max()), "first_us": float(us[0]), "steps": int(us.size)})
     for row in out:
-        if row["core"] == "native":
-            other = next(r for r in out if r["core"] == "numpy" and r["controller"] == row["controller"]
-                         and r["horizon"] == row["horizon"])
+        other = next((r for r in out if r["core"] == "numpy" and r["controller"] == row["controller"]
+                      and r["horizon"] == row["horizon"]), None)
+        if row["core"] == "native" and other is not None:
             row["speedup_vs_numpy"] = other["median_us"] / row["median_us"]
     return {"clock": clock, "gc_off": gc_off, "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(),
                         "loadavg": os.getloadavg(), "build": native.build_info()}, "rows": out}
 
 
 def main() -> None:
+    """``python -m riapc.experiments.core_bench``: print (and with ``--json`` write) :func:`run`."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=1500)
     ap.add_argument("--horizons", type=int, nargs="+", default=[5, 10, 20, 50, 200])
