@@ -128,9 +128,9 @@ def test_only_the_fmi_layer_imports_fmpy(path: Path) -> None:
 
 @pytest.mark.parametrize("path", _riapc_modules(), ids=lambda p: str(p.relative_to(ROOT)))
 def test_short_modules(path: Path) -> None:
-    """One job per module: none over ~500 lines."""
+    """One job per module, with room to grow: none over ~400 lines (issue 19)."""
     lines = len(path.read_text().splitlines())
-    assert lines <= 520, f"{path}: {lines} lines; split it"
+    assert lines <= 420, f"{path}: {lines} lines; split it"
 
 
 @pytest.mark.parametrize("path", sorted((ROOT / "fmu_src").glob("*.py")), ids=lambda p: p.name)

@@ -31,7 +31,7 @@ from riapc.fmi.calls import CosimError, FmiCallError, FmuInstance
 from riapc.fmi.interfaces import CONNECTIONS
 from riapc.sim.simulate import DivergenceError, Trace
 
-__all__ = ["CoSimulation", "cosimulate", "TRACE_SOURCES"]
+__all__ = ["CoSimulation", "TRACE_SOURCES"]
 
 _fmi2True = 1
 
@@ -409,52 +409,3 @@ class CoSimulation:
         """:meth:`start` at ``t_start`` then :meth:`advance` to ``t_stop`` (see both)."""
         self.start(t_start, controller_params, plant_params, reference)
         return self.advance(t_stop, progress=progress, q_abs_max=q_abs_max)
-
-
-def cosimulate(
-    controller_fmu: str | Path,
-    plant_fmu: str | Path,
-    t_start: float,
-    t_stop: float,
-    h: float = 0.001,
-    controller_params: Mapping[str, Any] | None = None,
-    plant_params: Mapping[str, Any] | None = None,
-    progress: bool = True,
-    order: str = "sequential",
-    reference: Any = None,
-) -> Trace:
-    """Co-simulate the controller and plant FMUs from ``t_start`` to ``t_stop`` (fixed step ``h``).
-
-    A one-shot :class:`CoSimulation` (instantiate, run, free); use the class to run repeatedly.
-
-    Parameters
-    ----------
-    controller_fmu, plant_fmu : str or Path
-        RIAPCController.fmu, PUMA560Plant.fmu.
-    t_start, t_stop : float
-        [s].
-    h : float
-        Communication step [s].
-    controller_params, plant_params : mapping, optional
-        Parameters by name (see :meth:`CoSimulation.start`).
-    progress : bool
-        Progress on stderr (a tqdm bar on a terminal, else a few plain lines).
-    order : {"sequential", "jacobi"}
-    reference : riapc.model.trajectory.Reference, optional
-        External reference (with ``reference_source = 1``).
-
-    Returns
-    -------
-    Trace
-        (N = round((t_stop - t_start) / h) rows; see :meth:`CoSimulation.advance`.)
-
-    Raises
-    ------
-    CosimParameterError
-        Unknown parameter names (ValueError).
-    DivergenceError, StepDiscarded, FmiCallError
-        With ``.trace`` = what was computed.
-    """
-    with CoSimulation(controller_fmu, plant_fmu, h=h, order=order) as cs:
-        return cs.run(t_start, t_stop, controller_params, plant_params, progress=progress, reference=reference)
-

@@ -22,6 +22,7 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 from riapc.errors import IKError, TrajectoryError
+from riapc.model.ik import FrameIK
 from riapc.model.reference import Reference, check_h as _check_h, check_waypoints as _check_waypoints, nominal_torques
 
 __all__ = [
@@ -137,51 +138,6 @@ def _per_item(value: float | Sequence[float], count: int, name: str, strict_posi
     return arr
 
 
-class _IK:
-    """Damped-least-squares pose IK of one frame (log6 error in the frame's LOCAL coordinates)."""
-
-    def __init__(self, model: pin.Model, frame: str, tol: float = 1e-10, damping: float = 1e-8):
-        self.model = model
-        self.data = model.createData()
-        self.fid = model.getFrameId(frame)
-        self.tol = tol
-        self.damping = damping
-
-    def error(self, q: np.ndarray, target: pin.SE3) -> np.ndarray:
-        pin.framesForwardKinematics(self.model, self.data, q)
-        return pin.log6(self.data.oMf[self.fid].actInv(target)).vector
-
-    def solve(self, q0: np.ndarray, target: pin.SE3, max_iter: int) -> tuple[np.ndarray, float]:
-        """Newton/DLS iterations from ``q0``; returns ``(q, |error|)``."""
-        model, data = self.model, self.data
-        q = q0.copy()
-        err = self.error(q, target)
-        nerr = float(np.linalg.norm(err))
-        lam = self.damping
-        for _ in range(max_iter):
-            if nerr < self.tol:
-                break
-            J = pin.computeFrameJacobian(model, data, q, self.fid, pin.LOCAL)
-            # d/dq log6(M^-1 T) = -Jlog6(T^-1 M) J_local  (Pinocchio's IK example)
-            Jt = -pin.Jlog6(target.actInv(data.oMf[self.fid])) @ J
-            A = Jt @ Jt.T + lam * np.eye(6)
-            dq = -Jt.T @ np.linalg.solve(A, err)
-            # limit the step (far-away seeds), then accept if the error decreases
-            step = float(np.max(np.abs(dq)))
-            if step > 0.5:
-                dq *= 0.5 / step
-            q_new = pin.integrate(model, q, dq)
-            err_new = self.error(q_new, target)
-            n_new = float(np.linalg.norm(err_new))
-            if n_new < nerr:
-                q, err, nerr = q_new, err_new, n_new
-                lam = max(lam * 0.1, self.damping)
-            else:
-                lam = min(lam * 100.0, 1e2)
-                self.error(q, target)  # restore data for q
-        return q, nerr
-
-
 def pick_and_place(
     model: pin.Model,
     waypoints: np.ndarray | None = None,
@@ -258,7 +214,7 @@ def pick_and_place(
     if q_seed.shape != (n,) or not np.all(np.isfinite(q_seed)):
         raise TrajectoryError(f"q_seed: expected {n} finite joint angles [rad], got shape {q_seed.shape}")
 
-    ik = _IK(model, frame)
+    ik = FrameIK(model, frame)
     data = ik.data
     if rotation is None:
         pin.framesForwardKinematics(model, data, q_seed)
