@@ -26,6 +26,20 @@ from riapc.errors import SettingsError
 __all__ = ["SettingsError", "ControllerSettings", "PAPER_H"]
 
 PAPER_H = 0.001
+#: Plausible ranges of the settings (issue 18), checked by ControllerSettings and, through the schema,
+#: at the controller FMU's fmi2ExitInitializationMode (both kinds; written as min/max into
+#: modelDescription.xml).  Each is 10^2 or more beyond every value used in the repository
+#: (scenarios/, sweeps/, docs/study, tests: ml_input_factor 1e2-1e8 in docs/study/interpolation/ml_gain.py,
+#: ml_state_factor 0.1-0.5, gamma 0.5-3, epsilon 1-2, horizon 1-200, relinearize_every 1-10) and well
+#: inside where the DARE and the LP stay meaningful: ml_*_factor = 1e300 passed before and made every
+#: step fmi2Discard ("DARE has no stabilising solution"), gamma = 1e300 gave tau ~ 2e298.
+ML_FACTOR_RANGE = (1.0e-6, 1.0e10)  # [-] V' = f V, W' = f W
+GAMMA_MAX = 1.0e6  # [(N m)^2 / cost unit]
+EPSILON_MAX = 1.0e6  # [units of z]
+HORIZON_MAX = 10_000  # [samples]: the core's own limit (native/src/settings_io.cpp Settings::validate)
+RELINEARIZE_MAX = 1_000_000  # [steps]
+TORQUE_MAX = 1.0e6  # [N m]: tau_max and rho_start (= riapc.sim.simulate.TAU_ABSURD_NM, the loop's divergence rule)
+DQ_MAX_MAX = 1000.0  # [rad]: ten times the controller FMU's input scale (riapc.fmi.interfaces.Q_SCALE)
 _V_PAPER = tuple(interleaved_to_stacked(0.04 * np.array([120, 30, 120, 30, 120, 30, 80, 20, 80, 20, 80, 20.0])))
 _W_PAPER = tuple(0.0005 * np.array([5, 5, 5, 1, 1, 1.0]))
 _QAD_PAPER = tuple(PAPER_H * 100 * np.array([1, 3.75, 2.5, 2.5, 2.5, 2.5, 2.5, 6, 5, 6, 6, 6.0]))
@@ -56,20 +70,23 @@ class ControllerSettings:
     input_weight: tuple[float, ...] = setting(
         _W_PAPER, "diag(W): LQ input weight of cost (1).", unit="1/(N.m)^2", low=0.0, low_open=True, size="n")
     ml_state_factor: float = setting(
-        0.1, "V' = ml_state_factor * V for the mean-level (ML) gain.", low=0.0, low_open=True, fmu=True)
+        0.1, "V' = ml_state_factor * V for the mean-level (ML) gain.", low=ML_FACTOR_RANGE[0], high=ML_FACTOR_RANGE[1],
+        fmu=True)
     ml_input_factor: float = setting(
-        1.0e4, "W' = ml_input_factor * W for the mean-level (ML) gain.", low=0.0, low_open=True, fmu=True)
+        1.0e4, "W' = ml_input_factor * W for the mean-level (ML) gain.", low=ML_FACTOR_RANGE[0], high=ML_FACTOR_RANGE[1],
+        fmu=True)
     tau_max: tuple[float, ...] = setting(
         (75.0, 36.0, 11.0, 8.0, 8.0, 8.0), "tau_M: actuator torque bound, |tau| <= tau_M.", unit="N.m", low=0.0,
-        low_open=True, size="n", fmu=True)
+        high=TORQUE_MAX, low_open=True, size="n", fmu=True)
     dq_max: tuple[float, ...] = setting(
         (0.4, 0.4, 0.4, 0.1, 0.1, 0.1), "x~max: bound on the position deviation |q - q_N| in the LP (11).", unit="rad",
-        low=0.0, low_open=True, size="n", fmu=True)
+        low=0.0, high=DQ_MAX_MAX, low_open=True, size="n", fmu=True)
     horizon: int = setting(
-        10, "n_c: control horizon of the LP (11), predictions j = 0..n_c.", unit="samples", low=1, high=10000, fmu=True)
-    epsilon: float = setting(
-        1.0, "epsilon: boundary-layer width of the robust term (12).", unit="units of z", low=0.0, low_open=True,
+        10, "n_c: control horizon of the LP (11), predictions j = 0..n_c.", unit="samples", low=1, high=HORIZON_MAX,
         fmu=True)
+    epsilon: float = setting(
+        1.0, "epsilon: boundary-layer width of the robust term (12).", unit="units of z", low=0.0, high=EPSILON_MAX,
+        low_open=True, fmu=True)
     robust_weight: tuple[float, ...] = setting(
         (0.0,) * 6 + (1.0,) * 6, "diag(Q), stacked: sliding surface z = D^T Q xi of (12). The paper prints 11 "
         "entries; read as six zeros then six ones.", low=0.0, size="2n")
@@ -77,7 +94,7 @@ class ControllerSettings:
         "paper", "Sliding surface of (12): paper = D^T Q xi with Q = diag(robust_weight); riccati = Spong's "
         "D^T P_LQ xi.", choices=("paper", "riccati"), fmu=True)
     gamma: float = setting(
-        1.0, "gamma: learning rate of the rho adaptation (13).", unit="(N.m)^2/cost", low=0.0, fmu=True)
+        1.0, "gamma: learning rate of the rho adaptation (13).", unit="(N.m)^2/cost", low=0.0, high=GAMMA_MAX, fmu=True)
     adapt_state_weight: tuple[float, ...] = setting(
         _QAD_PAPER, "diag(Q_ad), stacked: state weight of the adaptation cost J_k.", low=0.0, size="2n")
     adapt_input_weight: tuple[float, ...] = setting(
@@ -85,7 +102,7 @@ class ControllerSettings:
         low_open=True, size="n")
     rho_start: float = setting(
         0.0, "rho_0: initial uncertainty bound. Not given by the paper; 0 = no robust action until the adaptation "
-        "asks for it.", unit="N.m", low=0.0, fmu=True)
+        "asks for it.", unit="N.m", low=0.0, high=TORQUE_MAX, fmu=True)
     rho_sensitivity: str = setting(
         "per_second", "dxi_k/drho_{k-1} in the rho update: per_second = -B_c s (the printed (15) with its 1/h, "
         "B = h B_c); discrete = -B s (the exact one-step sensitivity of the discrete model).",
@@ -100,7 +117,7 @@ class ControllerSettings:
         "the robust term added after it, which can push the torque past tau_M).")
     relinearize_every: int = setting(
         1, "Re-linearise and recompute the gains every this many steps (the paper's cost saving).", unit="steps",
-        low=1, fmu=True)
+        low=1, high=RELINEARIZE_MAX, fmu=True)
     discretization: str = setting(
         "euler", "Discretisation of the linearised model: euler or zoh.", choices=("euler", "zoh"), fmu=True)
     lookahead: bool = setting(

@@ -82,19 +82,8 @@ TAU_GARBAGE = 1.0e9  # [N m]
 Q_GARBAGE = 1.0e6  # [rad]
 TAU_APPLIED_MAX = 2.0 * TAU_SCALE  # [N m]
 
-#: Plausible ranges of the controller's parameters (issue 18), checked at fmi2ExitInitializationMode by
-#: name (Var.check) and written as min/max into modelDescription.xml.  Each is 10^2 or more beyond
-#: every value used in the repository (scenarios/, sweeps/, docs/study, tests: ml_input_factor 1e2-1e8
-#: in docs/study/interpolation/ml_gain.py, ml_state_factor 0.1-0.5, gamma 0.5-3, epsilon 1-2,
-#: horizon 1-200, relinearize_every 1-10) and well inside where the DARE and the LP stay
-#: meaningful: ml_*_factor = 1e300 passed before and made every step fmi2Discard ("DARE has no
-#: stabilising solution"), gamma = 1e300 gave tau ~ 2e298.
-ML_FACTOR_RANGE = (1.0e-6, 1.0e10)  # [-] V' = f V, W' = f W
-GAMMA_MAX = 1.0e6  # [(N m)^2 / cost unit]
-EPSILON_MAX = 1.0e6  # [units of z]
-HORIZON_MAX = 10_000  # [samples]: the core's own limit (native/src/settings_io.cpp Settings::validate)
-RELINEARIZE_MAX = 1_000_000  # [steps]
-DQ_MAX_MAX = 10.0 * Q_SCALE  # [rad]
+#: The plausible ranges of the controller's parameters (issue 18) are the settings schema's
+#: (riapc.control.settings: ML_FACTOR_RANGE, GAMMA_MAX, ...), filled in by settings_variables below.
 
 #: Controller names the controller FMU accepts: the catalogue's entries with ``fmu`` (read when this
 #: module is imported; ``qp_mpc`` needs a QP solver the FMU does not bundle).
@@ -164,23 +153,18 @@ CONTROLLER = Interface(
         Var("reference_source", _PAR, _I,
             "0: built-in pick-and-place (riapc.model.trajectory.default_reference); 1: inputs q_ref, qd_ref, qdd_ref",
             "controller.reference", start=0, choices=(0, 1)),
-        Var("horizon", _PAR, _I, "control horizon n_c of the LP (11), >= 1 [samples]", "settings.horizon",
-            low=1, high=HORIZON_MAX),
+        Var("horizon", _PAR, _I, "control horizon n_c of the LP (11), >= 1 [samples]", "settings.horizon"),
         Var("relinearize_every", _PAR, _I, "re-linearise and update the gains every this many steps, >= 1",
-            "settings.relinearize_every", low=1, high=RELINEARIZE_MAX),
-        Var("tau_max", _PAR, _R, "actuator torque bound tau_M used by the LP (> 0)", "settings.tau_max", JOINTS, "N.m",
-            low=0.0, high=TAU_SCALE, low_open=True),
-        Var("dq_max", _PAR, _R, "bound on |q - q_N| in the LP (11) (> 0)", "settings.dq_max", JOINTS, "rad", "deg",
-            low=0.0, high=DQ_MAX_MAX, low_open=True),
-        Var("epsilon", _PAR, _R, "boundary-layer width of the robust term (12), > 0 [units of z]", "settings.epsilon",
-            low=0.0, high=EPSILON_MAX, low_open=True),
-        Var("gamma", _PAR, _R, "learning rate of the rho adaptation (13), >= 0", "settings.gamma", low=0.0, high=GAMMA_MAX),
-        Var("rho_start", _PAR, _R, "initial uncertainty bound rho_0 (>= 0)", "settings.rho_start", unit="N.m",
-            low=0.0, high=TAU_SCALE),
+            "settings.relinearize_every"),
+        Var("tau_max", _PAR, _R, "actuator torque bound tau_M used by the LP (> 0)", "settings.tau_max", JOINTS, "N.m"),
+        Var("dq_max", _PAR, _R, "bound on |q - q_N| in the LP (11) (> 0)", "settings.dq_max", JOINTS, "rad", "deg"),
+        Var("epsilon", _PAR, _R, "boundary-layer width of the robust term (12), > 0 [units of z]", "settings.epsilon"),
+        Var("gamma", _PAR, _R, "learning rate of the rho adaptation (13), >= 0", "settings.gamma"),
+        Var("rho_start", _PAR, _R, "initial uncertainty bound rho_0 (>= 0)", "settings.rho_start", unit="N.m"),
         Var("ml_state_factor", _PAR, _R, "V' = ml_state_factor V for the mean-level gain, > 0 [-]",
-            "settings.ml_state_factor", low=ML_FACTOR_RANGE[0], high=ML_FACTOR_RANGE[1]),
+            "settings.ml_state_factor"),
         Var("ml_input_factor", _PAR, _R, "W' = ml_input_factor W for the mean-level gain, > 0 [-]",
-            "settings.ml_input_factor", low=ML_FACTOR_RANGE[0], high=ML_FACTOR_RANGE[1]),
+            "settings.ml_input_factor"),
         Var("sample_time", _PAR, _R, "control period h; every communication step must equal it", "settings.sample_time",
             unit="s", low=SAMPLE_TIME_RANGE[0], high=SAMPLE_TIME_RANGE[1]),
         Var("rho_sensitivity", _PAR, _S, "sensitivity in the rho update: per_second (printed eq. 15) or discrete",
