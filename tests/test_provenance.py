@@ -55,7 +55,7 @@ def test_core_is_the_one_used(tmp_path: Path) -> None:
     doc = run.run_scenarios(run.load_scenarios(["nominal"], 4.78, 4.8), ["riapc", "qp_mpc"], tmp_path, engine="library",
                             progress=False, figures=False)
     assert [(r["controller"], r["core"]) for r in doc["runs"]] == [("riapc", "native"), ("qp_mpc", "numpy")]
-    assert doc["runs"][0]["settings"]["core"] == "native"
+    assert doc["runs"][0]["settings"]["core"] == "auto"  # what was asked; "core" above is what core = "auto" chose
 
 
 def test_git_state_without_checkout_or_git(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
