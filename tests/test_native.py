@@ -142,11 +142,11 @@ def sda_start(monkeypatch):
     monkeypatch.setattr(riccati, "solve_dare", sda)
 
 
-def _trio(make, name, *args):
-    """(numpy, native, numpy with gamma(2n)-perturbed inputs) controllers of ``name``."""
+def _trio(make, name, *args, rel=None):
+    """(numpy, native, numpy with gamma(2n)-perturbed inputs, or ``rel``) controllers of ``name``."""
     n = args[0].nv
     return (make(Controller, name, *args), make(NativeController, name, *args),
-            numerics.PerturbedInputs(make(Controller, name, *args), numerics.gamma(2 * n)))
+            numerics.PerturbedInputs(make(Controller, name, *args), numerics.gamma(2 * n) if rel is None else rel))
 
 
 def _make(cls, name, model, ref, s):
@@ -231,7 +231,9 @@ def test_closed_loop_puma_through_a_jump(puma, ref, name, sda_start):
 )
 def test_closed_loop_settings_variants(puma, ref, changes, sda_start):
     s = ControllerSettings(**changes)
-    traces = (simulate(c, _jump_plant(puma, ref, 4.75), ref, 4.75, 5.1) for c in _trio(_make, "riapc", puma, ref, s))
+    # ZOH: the cores' (A, B) come from two algorithms (scipy's expm, Eigen's exp), each within gamma(3n) of exp
+    rel = numerics.gamma(3 * 6) if s.discretization == "zoh" else None
+    traces = (simulate(c, _jump_plant(puma, ref, 4.75), ref, 4.75, 5.1) for c in _trio(_make, "riapc", puma, ref, s, rel=rel))
     _assert_traces_agree(*traces)
 
 
