@@ -4,6 +4,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+import numerics
+
 from riapc.model import robots
 
 QZ = np.zeros(6)
@@ -16,30 +18,52 @@ def puma():
     return robots.puma560()
 
 
+def printed(*literals: str) -> tuple[np.ndarray, np.ndarray]:
+    """Published values as printed: (values, half a unit of each one's last printed digit).
+
+    A literal without a decimal point ("0") is a structural zero of the model: its tolerance is 0,
+    and the caller adds the rounding of its own computation.
+    """
+    values = np.array([float(x) for x in literals])
+    half = []
+    for x in literals:
+        mantissa, _, exponent = x.lower().partition("e")
+        decimals = len(mantissa.partition(".")[2]) if "." in mantissa else None
+        half.append(0.0 if decimals is None else 0.5 * 10.0 ** (-decimals + int(exponent or 0)))
+    return values, np.array(half)
+
+
+def assert_matches_printed(got: np.ndarray, literals, terms: int) -> None:
+    """|got - published| <= half a unit of its last printed digit + gamma(terms) |got| (our rounding)."""
+    ref, half = printed(*literals)
+    bound = half + numerics.gamma(terms) * (np.abs(got) + np.abs(got).max())
+    assert np.all(np.abs(got - ref) <= bound), (got - ref, bound)
+
+
 # Literature values: Corke's Robotics Toolbox, mdl_puma560 (Armstrong, Khatib and Burdick 1986 as
 # reconciled in Corke and Armstrong-Helouvry, ICRA 1994): p560.gravload(q), p560.inertia(q).
-# Tolerance 1e-6 absolute (the published values carry 6-7 significant digits).
+# Tolerance: half a unit of each value's last printed digit (printed(), below), plus our rounding.
 @pytest.mark.parametrize(
     "q, g_ref",
     [
-        (QZ, [0, 37.483667, 0.248929, 0, 0, 0]),
-        (QN, [0, 31.63988, 6.035138, 0, 0.028253, 0]),
-        (QS, [0, 46.006938, 8.7722, 0, 0.028253, 0]),
+        (QZ, ["0", "37.483667", "0.248929", "0", "0", "0"]),
+        (QN, ["0", "31.63988", "6.035138", "0", "0.028253", "0"]),
+        (QS, ["0", "46.006938", "8.7722", "0", "0.028253", "0"]),
     ],
     ids=["qz", "qn", "qs"],
 )
 def test_gravity_matches_corke(puma, q, g_ref):
     g = pin.computeGeneralizedGravity(puma, puma.createData(), q)
-    assert np.allclose(g, g_ref, rtol=1e-6, atol=1e-6)
+    assert_matches_printed(g, g_ref, 36)  # RNEA over 6 links: 6 chained 6-term products each
 
 
 def test_mass_matrix_diagonal_matches_corke():
     rigid = robots.puma560(motor_inertia=False)
     M = pin.crba(rigid, rigid.createData(), QN)
-    assert np.allclose(np.diag(M), [2.875345, 2.088927, 0.360968, 1.741e-3, 6.42e-4, 4.0e-5], rtol=1e-5, atol=1e-6)
+    assert_matches_printed(np.diag(M), ["2.875345", "2.088927", "0.360968", "1.741e-3", "6.42e-4", "4.0e-5"], 36)  # CRBA: as RNEA
     with_motors = robots.puma560()
     M = pin.crba(with_motors, with_motors.createData(), QN)
-    assert np.allclose(np.diag(M), [3.659375, 4.413742, 0.937842, 0.192532, 0.171348, 0.194105], rtol=1e-6, atol=1e-6)
+    assert_matches_printed(np.diag(M), ["3.659375", "4.413742", "0.937842", "0.192532", "0.171348", "0.194105"], 36)  # CRBA
 
 
 def test_armature_is_reflected_motor_inertia(puma):
@@ -51,11 +75,14 @@ def test_identities(puma, seed):
     rng = np.random.default_rng(seed)
     d = puma.createData()
     q, v, a = rng.uniform(-1, 1, 6), rng.normal(size=6), rng.normal(size=6)
-    assert np.allclose(pin.rnea(puma, d, q, np.zeros(6), np.zeros(6)), pin.computeGeneralizedGravity(puma, d, q))
+    g = pin.computeGeneralizedGravity(puma, d, q)
+    assert np.all(np.abs(pin.rnea(puma, d, q, np.zeros(6), np.zeros(6)) - g) <= 2 * numerics.gamma(36) * np.abs(g).sum())  # two RNEA passes, each gamma(36)
     tau = pin.rnea(puma, d, q, v, a).copy()
-    assert np.allclose(pin.aba(puma, d, q, v, tau), a, atol=1e-9)  # aba inverts rnea
     M = pin.crba(puma, d, q)
     M = np.triu(M) + np.triu(M, 1).T  # crba fills only the upper triangle
+    # aba inverts rnea: both backward stable, so a's error is cond-scaled rounding of tau = M a + b
+    bound = 2 * numerics.gamma(36) * np.linalg.norm(np.linalg.inv(M), 2) * (np.linalg.norm(M, 2) * np.linalg.norm(a) + np.linalg.norm(tau))
+    assert np.linalg.norm(pin.aba(puma, d, q, v, tau) - a) <= bound
     assert np.allclose(M, M.T) and np.linalg.eigvalsh(M).min() > 0
 
 
@@ -68,7 +95,8 @@ def test_ee_frame_and_limits(puma):
     # Corke's p560.fkine(qz) (no base offset) is transl(0.4521, -0.15005, 0.4318): x = a2 + a3,
     # y = -d3, z = d4; with d1 = 0.67183 in the first DH row, z = d1 + d4.
     oMee = d.oMf[puma.getFrameId("ee")]
-    assert np.allclose(oMee.translation, [0.4521, -0.15005, 0.67183 + 0.4318], atol=1e-9)
+    exact = np.array([0.4521, -0.15005, 0.67183 + 0.4318])  # sums of DH lengths: exact up to rounding
+    assert np.all(np.abs(oMee.translation - exact) <= numerics.gamma(18) * np.abs(exact).sum())  # 6 SE3 products, 3-term rows
 
 
 def test_perturbed_copy_leaves_original(puma):
@@ -84,8 +112,10 @@ def test_payload_gravity_is_exact(puma):
     """A 1 kg point payload at the wrist adds m g times its horizontal lever at qz."""
     p = robots.perturbed(puma, payload_mass=1.0)
     dg = pin.computeGeneralizedGravity(p, p.createData(), QZ) - pin.computeGeneralizedGravity(puma, puma.createData(), QZ)
-    assert dg[1] == pytest.approx(9.81 * 0.4521, rel=1e-9)  # lever a2 + a3 about joint 2
-    assert dg[2] == pytest.approx(9.81 * 0.0203, rel=1e-9)  # lever a3 about joint 3
+    # a difference of two RNEA gravity vectors: each within gamma(36) |g| (6 chained 6-term products)
+    tol = numerics.gamma(36) * (np.abs(pin.computeGeneralizedGravity(puma, puma.createData(), QZ)) * 2 + np.abs(dg)) + 9.81 * numerics.EPS
+    assert dg[1] == pytest.approx(9.81 * 0.4521, rel=0, abs=tol[1])  # lever a2 + a3 about joint 2
+    assert dg[2] == pytest.approx(9.81 * 0.0203, rel=0, abs=tol[2])  # lever a3 about joint 3
 
 
 def test_per_link_scales(puma):
