@@ -8,6 +8,8 @@ import pinocchio as pin
 import pytest
 from scipy.integrate import solve_ivp
 
+import numerics
+
 from riapc.model import robots
 from riapc.model.plant import Disturbance, Plant, PlantError, PlantSettings, PlantState
 
@@ -22,6 +24,19 @@ def model() -> pin.Model:
 
 def _gravity(model: pin.Model, q: np.ndarray) -> np.ndarray:
     return pin.computeGeneralizedGravity(model, model.createData(), q).copy()
+
+
+def _hold_bound(model: pin.Model, q: np.ndarray, t: float) -> float:
+    """How far rounding can move an arm held by its own gravity torque, from rest, in t seconds.
+
+    tau - g(q) is the rounding of two RNEA passes (gamma(36) sum|g| each), an acceleration error of at
+    most ||M^-1||_2 times that, integrated twice from rest (0.5 a t^2).
+    """
+    d = model.createData()
+    M = pin.crba(model, d, q)
+    M = np.triu(M) + np.triu(M, 1).T
+    a = np.linalg.norm(np.linalg.inv(M), 2) * 2 * numerics.gamma(36) * np.abs(_gravity(model, q)).sum()
+    return 0.5 * a * t**2
 
 
 def _plant(model, **kw) -> Plant:
@@ -58,10 +73,18 @@ def test_energy_conserved_without_friction_and_gravity(model):
     p = Plant(m0, PlantSettings(tau_max=robots.PUMA560_TAU_MAX), Q0, np.array([1.0, -0.5, 0.8, 2.0, -1.0, 3.0]))
     d = m0.createData()
     e0 = pin.computeKineticEnergy(m0, d, p.state.q, p.state.v)
+    half = Plant(m0, PlantSettings(tau_max=robots.PUMA560_TAU_MAX), Q0, p.state.v.copy())
     for _ in range(1000):
         p.step(np.zeros(6), H)
+    for _ in range(2000):
+        half.step(np.zeros(6), H / 2)
     e1 = pin.computeKineticEnergy(m0, d, p.state.q, p.state.v)
-    assert abs(e1 - e0) / e0 < 1e-8
+    e2 = pin.computeKineticEnergy(m0, d, half.state.q, half.state.v)
+    # RK4's O(h^4) error, by Richardson: e(h) - e0 ~ 16/15 (e(h) - e(h/2)), e(h/2) - e0 ~ 1/15 of it (x2 margin;
+    # the second fails for a lower-order method); plus rounding: 2000 state updates, each gamma(6) relative, twice in e
+    rounding = 2 * 2000 * numerics.gamma(6) * e0
+    assert abs(e1 - e0) <= 2 * 16 / 15 * abs(e1 - e2) + rounding, (e1 - e0, e1 - e2)
+    assert abs(e2 - e0) <= 2 * 1 / 15 * abs(e1 - e2) + rounding, (e2 - e0, e1 - e2)
 
 
 def test_gravity_torque_holds_still_with_friction(model):
@@ -69,7 +92,7 @@ def test_gravity_torque_holds_still_with_friction(model):
     g = _gravity(model, Q0)
     for _ in range(2000):
         p.step(g, H)
-    np.testing.assert_allclose(p.state.q, Q0, atol=1e-9)
+    np.testing.assert_allclose(p.state.q, Q0, rtol=0, atol=_hold_bound(model, Q0, 2000 * H))  # exact at rest: rounding only
 
 
 def test_friction_decelerates(model):
@@ -120,7 +143,7 @@ def test_position_jump_fires_once_at_its_step(model):
         p.step(g, H)
     qs.append(p.state.q.copy())
     # steps 0..4 hold, the step starting at t = 0.005 (k = 5) applies the jump at its start
-    assert abs(qs[5][0] - Q0[0]) < 1e-9
+    assert abs(qs[5][0] - Q0[0]) <= _hold_bound(model, Q0, 5 * H)  # held at rest: rounding only
     assert abs(qs[6][0] - Q0[0] - 0.1) < 1e-3
     assert bool(p.state.fired[0])
     assert abs(qs[10][0] - qs[6][0]) < 1e-3  # only once
@@ -133,7 +156,7 @@ def test_velocity_kick(model):
     for _ in range(5):
         p.step(g, H)
         vs.append(p.state.v.copy())
-    assert np.max(np.abs(vs[2])) < 1e-6
+    assert np.max(np.abs(vs[2])) <= 2 * _hold_bound(model, Q0, 3 * H) / (3 * H)  # held at rest: a t, rounding only
     assert np.all(np.abs(vs[3] - 0.2) < 0.05)
 
 
@@ -147,8 +170,9 @@ def test_sensor_offset_window(model):
         diff.append(q_meas[1] - p.state.q[1])
         p.step(g, H)
     # measured at t = 0, 1, 2, 3, 4, 5, 6 ms: offset for t in [2, 5) ms
-    np.testing.assert_allclose(diff, [0, 0, 0.01, 0.01, 0.01, 0, 0], atol=1e-15)
-    np.testing.assert_allclose(p.state.q, Q0, atol=1e-9)  # the true arm does not move
+    # (q + off) - q: two roundings of numbers below |q| + |off|
+    np.testing.assert_allclose(diff, [0, 0, 0.01, 0.01, 0.01, 0, 0], rtol=0, atol=numerics.EPS * (abs(Q0[1]) + 0.01))
+    np.testing.assert_allclose(p.state.q, Q0, rtol=0, atol=_hold_bound(model, Q0, 7 * H))  # the true arm does not move
 
 
 def test_torque_pulse_window(model):
@@ -197,7 +221,12 @@ def test_aba_consistent_with_rnea(model):
     for _ in range(5):
         q, v, tau = rng.normal(size=6), rng.normal(size=6), rng.normal(size=6)
         a = p._accel(q, v, tau)
-        np.testing.assert_allclose(pin.rnea(model, d, q, v, a), tau, atol=1e-9)
+        M = pin.crba(model, d, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        b = pin.rnea(model, d, q, v, np.zeros(6)).copy()
+        # both backward stable: rnea(a) - tau is the rounding of M a + b and tau (gamma(36) each pass)
+        bound = 2 * numerics.gamma(36) * (np.linalg.norm(M, 2) * np.linalg.norm(a) + np.linalg.norm(b) + np.linalg.norm(tau))
+        assert np.linalg.norm(pin.rnea(model, d, q, v, a) - tau) <= bound
 
 
 def test_ee_pos_matches_forward_kinematics(model):
