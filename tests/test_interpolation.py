@@ -4,7 +4,23 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
+import numerics
+
 from riapc.control.interpolation import constraint_rows, solve_alpha
+
+HIGHS_TOL = 1e-7  # HiGHS's documented default primal and dual feasibility tolerance (linprog method="highs")
+
+
+def highs_accuracy(lp, A, b) -> float:
+    """How far HiGHS's optimal value may lie from the exact optimum of min c.x, A x <= b, bounds.
+
+    HiGHS's point is optimal for rows perturbed by at most HIGHS_TOL times their size (primal) and
+    costs by HIGHS_TOL (dual); by LP sensitivity the value moves by at most sum_r |lambda_r| delta_r
+    + HIGHS_TOL (|x| + the bounds' multipliers).  The closed form is exact up to rounding (far below).
+    """
+    size = 1.0 + np.abs(b) + np.abs(A).sum(axis=1)
+    bounds = np.abs(lp.lower.marginals).sum() + np.abs(lp.upper.marginals).sum()
+    return HIGHS_TOL * (float(np.abs(lp.ineqlin.marginals) @ size) + float(np.abs(lp.x).sum()) + 2 * bounds + 1.0)
 
 
 def test_exact_small_cases():
@@ -30,7 +46,8 @@ def test_against_linprog_1000_instances():
         if lp.status == 0:
             feasible += 1
             assert res.feasible, trial
-            assert res.alpha == pytest.approx(lp.x[0], abs=1e-9), trial
+            # min alpha: the value is alpha itself, so HiGHS's value accuracy bounds the difference
+            assert res.alpha == pytest.approx(lp.x[0], abs=highs_accuracy(lp, d[:, None], e)), trial
         else:
             infeasible += 1
             assert lp.status == 2 and not res.feasible, trial
@@ -50,7 +67,8 @@ def test_fallback_minimises_largest_normalised_violation():
             continue
         grid = np.linspace(0, 1, 20001)
         f = np.max((d[:, None] * grid - e[:, None]) / s[:, None], axis=0)
-        assert res.violation <= f.min() + 1e-9
+        # the grid's minimum is >= the true one; both sides' rounding: gamma(3) of (|d| + |e|) / s per row
+        assert res.violation <= f.min() + 2 * numerics.gamma(3) * np.max((np.abs(d) + np.abs(e)) / s)
         assert res.violation > 0
 
 
@@ -61,6 +79,6 @@ def test_constraint_rows_signs():
     d, e, s = constraint_rows(tau_n, u_lq, u_ml, q_lq, q_ml, np.array([36.0]), np.array([0.4]))
     # tau(alpha) = 10 + 30 - 25 alpha must be <= 36  ->  alpha >= 4/25
     r = solve_alpha(d, e, s)
-    assert r.feasible and r.alpha == pytest.approx(4 / 25)
+    assert r.feasible and r.alpha == pytest.approx(4 / 25, rel=numerics.gamma(4))  # a ratio of two rounded sums
     tau = tau_n[0, 0] - ((1 - r.alpha) * u_lq[0, 0] + r.alpha * u_ml[0, 0])
-    assert tau == pytest.approx(36.0)
+    assert tau == pytest.approx(36.0, rel=0, abs=numerics.gamma(4) * 45.0)  # 4 roundings of terms below 45 Nm
