@@ -14,6 +14,8 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog, minimize
 
+import numerics
+
 from riapc.control import interpolation, lp2, riccati
 from riapc.control import tail as tl
 
@@ -26,23 +28,49 @@ except ImportError:  # pragma: no cover - the test extra must provide it
 
 
 # ----------------------------------------------------------------------------- references
+HIGHS_TOL = 1e-7  # HiGHS's documented default primal and dual feasibility tolerance (linprog method="highs")
+
+
+def highs_accuracy(res, A, b) -> float:
+    """How far HiGHS's optimal value may lie from the exact optimum of min c.x, A x <= b.
+
+    HiGHS's point is optimal for rows perturbed by at most HIGHS_TOL times their size (primal) and
+    costs by HIGHS_TOL (dual); by LP sensitivity the value moves by at most sum_r |lambda_r| delta_r
+    + HIGHS_TOL sum_j |x_j|.  The closed forms compared with it are exact up to rounding (far below).
+    """
+    size = 1.0 + np.abs(b) + np.abs(A).sum(axis=1)
+    return HIGHS_TOL * (float(np.abs(res.ineqlin.marginals) @ size) + float(np.abs(res.x).sum()) + 1.0)
+
+
+def highs_rows_tol(D, e) -> float:
+    """The largest violation HiGHS's primal tolerance lets pass as feasible (the rows' size times it)."""
+    return HIGHS_TOL * float(np.max(1.0 + np.abs(e) + np.abs(D).sum(axis=0)))
+
+
+def own_rows_tol(D, e) -> np.ndarray:
+    """Per row: lp2's row tolerance (RTOL times the row's size) plus the rounding of y.D - e (gamma(3))."""
+    return (lp2.RTOL + numerics.gamma(3)) * (np.abs(e) + np.abs(D).sum(axis=0))
+
+
 def highs_lp(D, e, q=(1.0, 1.0)):
-    """min q.y s.t. D^T y <= e, y >= 0, y1 + y2 <= 1 by HiGHS: (status, value)."""
+    """min q.y s.t. D^T y <= e, y >= 0, y1 + y2 <= 1 by HiGHS: (status, value, its accuracy)."""
     A = np.vstack([D.T, [[1.0, 1.0]]])
     b = np.concatenate([e, [1.0]])
     res = linprog(list(q), A_ub=A, b_ub=b, bounds=[(0.0, None)] * 2, method="highs")
-    return res.status, (res.fun if res.status == 0 else None)
+    if res.status != 0:
+        return res.status, None, None
+    return res.status, res.fun, highs_accuracy(res, A, b)
 
 
 def highs_least_violation(D, e, s):
-    """min over the triangle of max_r (D_r.y - e_r)/s_r over the rows with D_r != 0, by HiGHS."""
+    """min over the triangle of max_r (D_r.y - e_r)/s_r over the rows with D_r != 0, by HiGHS: (value, accuracy)."""
     live = np.any(D != 0.0, axis=0)
     A = np.hstack([(D[:, live] / s[live]).T, -np.ones((int(live.sum()), 1))])
     A = np.vstack([A, [[1.0, 1.0, 0.0]]])
     b = np.concatenate([e[live] / s[live], [1.0]])
     res = linprog([0.0, 0.0, 1.0], A_ub=A, b_ub=b, bounds=[(0.0, None), (0.0, None), (None, None)], method="highs")
     assert res.status == 0
-    return res.fun
+    return res.fun, highs_accuracy(res, A, b)
 
 
 def max_violation(D, e, s, y1, y2):
@@ -135,21 +163,24 @@ def test_lp_against_highs_random(kind):
         res = lp2.solve_weights(D, e, s)
         assert res.lam_lq >= 0 and res.lam_ml >= 0 and res.lam_tail >= 0
         assert res.lam_lq + res.lam_ml + res.lam_tail == pytest.approx(1.0, abs=1e-15)
-        status, value = highs_lp(D, e)
+        status, value, acc = highs_lp(D, e)
         if status == 0 and res.feasible:
             counts["feasible"] += 1
-            assert res.lam_ml + res.lam_tail == pytest.approx(value, abs=1e-9), (kind, trial)
-            assert max_violation(D, e, np.ones_like(e), res.lam_ml, res.lam_tail) <= 1e-9
+            assert res.lam_ml + res.lam_tail == pytest.approx(value, abs=acc), (kind, trial)  # HiGHS's accuracy
+            y = np.array([res.lam_ml, res.lam_tail])
+            assert np.all(y @ D - e <= own_rows_tol(D, e))  # lp2's row tolerance + rounding
         elif status == 2 and not res.feasible:
             counts["infeasible"] += 1
             if np.any(D != 0.0):
                 t = max_violation(D, e, s, res.lam_ml, res.lam_tail)
-                assert t == pytest.approx(highs_least_violation(D, e, s), abs=1e-9), (kind, trial)
+                v, acc = highs_least_violation(D, e, s)
+                assert t == pytest.approx(v, abs=acc), (kind, trial)  # HiGHS's accuracy
                 assert t > 0.0 or np.any((D == 0.0).all(axis=0) & (e < 0.0))
-        else:  # statuses may differ only within HiGHS's 1e-7 feasibility tolerance
+        else:  # statuses may differ only within HiGHS's feasibility tolerance (scaled by the rows)
             assert status in (0, 2), status
             assert np.any(D != 0.0)
-            assert highs_least_violation(D, e, np.ones_like(e)) < 1e-7, (kind, trial, status, res)
+            v, acc = highs_least_violation(D, e, np.ones_like(e))
+            assert v <= highs_rows_tol(D, e) + acc, (kind, trial, status, res)
     if kind in ("point", "vertex"):
         assert counts["feasible"] > 600
     else:
@@ -182,14 +213,15 @@ def test_seidel_phase_alone_is_exact(monkeypatch):
     for _ in range(600):
         D, e, s = random_instance(rng, "general")
         res = lp2.solve_weights(D, e, s)
-        status, value = highs_lp(D, e)
+        status, value, acc = highs_lp(D, e)
         if status == 0 and res.feasible:
             n_feasible += 1
-            assert res.lam_ml + res.lam_tail == pytest.approx(value, abs=1e-9)
+            assert res.lam_ml + res.lam_tail == pytest.approx(value, abs=acc)  # HiGHS's accuracy
         elif status == 2:
             assert not res.feasible
             t = max_violation(D, e, s, res.lam_ml, res.lam_tail)
-            assert t == pytest.approx(highs_least_violation(D, e, s), abs=1e-9)
+            v, acc = highs_least_violation(D, e, s)
+            assert t == pytest.approx(v, abs=acc)  # HiGHS's accuracy
     assert n_feasible > 100
 
 
@@ -199,9 +231,9 @@ def test_lp_with_any_linear_objective():
         D, e, s = random_instance(rng, "general")
         q = rng.normal(size=2)
         res = lp2.solve_weights(D, e, s, q=q)
-        status, value = highs_lp(D, e, q)
+        status, value, acc = highs_lp(D, e, q)
         if status == 0 and res.feasible:
-            assert res.objective == pytest.approx(value, abs=1e-9)
+            assert res.objective == pytest.approx(value, abs=acc)  # HiGHS's accuracy
 
 
 def test_qp_against_enumeration_and_slsqp():
@@ -216,7 +248,8 @@ def test_qp_against_enumeration_and_slsqp():
         q = np.abs(rng.normal(size=2)) * rng.choice([0.0, 1.0])
         res = lp2.solve_weights(D, e, s, M=M, q=q)
         if not res.feasible:
-            assert highs_lp(D, e)[0] == 2 or highs_least_violation(D, e, np.ones_like(e)) < 1e-7
+            # infeasible for HiGHS too, or feasible only within its tolerance (scaled by the rows)
+            assert highs_lp(D, e)[0] == 2 or np.subtract(*highs_least_violation(D, e, np.ones_like(e))) <= highs_rows_tol(D, e)
             continue
         checked += 1
         ref = enumerate_qp(D, e, M, q)
@@ -614,16 +647,17 @@ if hypothesis is not None:
         res = lp2.solve_weights(D, e, s)
         y = np.array([res.lam_ml, res.lam_tail])
         assert y.min() >= 0.0 and y.sum() <= 1.0 and res.lam_lq == pytest.approx(1.0 - y.sum(), abs=1e-15)
-        status, value = highs_lp(D, e)
+        status, value, acc = highs_lp(D, e)
         if res.feasible:
-            assert np.all(y @ D - e <= 1e-9 * (1 + np.abs(e) + np.abs(D).sum(axis=0)))
+            assert np.all(y @ D - e <= own_rows_tol(D, e))  # lp2's row tolerance + rounding
             assert status == 0
-            assert y.sum() == pytest.approx(value, abs=1e-8)
+            assert y.sum() == pytest.approx(value, abs=acc)  # HiGHS's accuracy
         elif np.any((D == 0.0).all(axis=0) & (e < 0.0)):  # a flat row with e < 0 (HiGHS may round it to 0)
-            assert status == 2 or np.all(np.abs(e[(D == 0.0).all(axis=0) & (e < 0.0)]) < 1e-7)
+            assert status == 2 or np.all(np.abs(e[(D == 0.0).all(axis=0) & (e < 0.0)]) <= HIGHS_TOL)  # its tolerance
         else:
-            assert status == 2 or highs_least_violation(D, e, s) < 1e-7
-            assert max_violation(D, e, s, *y) <= highs_least_violation(D, e, s) + 1e-8
+            v, acc = highs_least_violation(D, e, s)
+            assert status == 2 or v - acc <= highs_rows_tol(D, e)  # feasible for HiGHS only within its tolerance
+            assert max_violation(D, e, s, *y) <= v + acc  # HiGHS's accuracy
 
     @pytest.mark.fuzz
     @settings(max_examples=300, deadline=None)
