@@ -78,13 +78,20 @@ def test_cli_reports_wall_time_and_realtime_factor(tmp_path: Path, capsys: pytes
     assert cli.main(["run", "--jobs", "0", "--engine", "library", "--out", str(tmp_path / "y")]) == 2
 
 
+def _default_sigint() -> None:
+    """The child starts with SIGINT at its default, as under a terminal: a test run started in the
+    background (``pytest &``, a non-interactive shell's job) inherits SIGINT ignored, and Python then
+    never installs its KeyboardInterrupt handler, so the Ctrl-C below would go unheard."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_ctrl_c_stops_every_worker_and_writes_no_summary(tmp_path: Path) -> None:
     """SIGINT to the process group (what a terminal's Ctrl-C sends) in the middle of a 2-worker batch."""
     out = tmp_path / "out"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.Popen([sys.executable, "-m", "riapc.cli", "run", "--engine", "library", "--jobs", "2",
                              "--out", str(out), "--quiet"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=_default_sigint)
     children: list[psutil.Process] = []
     try:
         deadline = time.monotonic() + 60
