@@ -52,7 +52,21 @@ def reference_start():
     return t, {"q_start": ref.q[k].copy(), "qd_start": ref.qd[k].copy()}
 
 
-_FMU_FIXTURES = {"plant_fmu", "plant_fmu_dir", "controller_fmu", "closed_loop_ssp"}
+@pytest.fixture(scope="module")
+def native(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """(RIAPCController.fmu, PUMA560Plant.fmu) packaged from the installed native binaries, one pair
+    per test module (a module may change its copies); skipped with the reason where they were not built."""
+    from riapc.errors import FmuBuildError
+    from riapc.fmi import native_build
+
+    try:
+        native_build.binaries_dir()
+    except FmuBuildError as exc:
+        pytest.skip(f"native FMU binaries not built ({exc})")
+    return native_build.build_all(tmp_path_factory.mktemp("dist"))
+
+
+_FMU_FIXTURES = {"plant_fmu", "plant_fmu_dir", "controller_fmu", "closed_loop_ssp", "native"}
 _DASK_FIXTURES = {"client"}
 
 

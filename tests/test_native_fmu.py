@@ -31,16 +31,6 @@ BASE_LIBS = ("linux-vdso", "ld-linux", "libc.so", "libm.so", "libstdc++.so", "li
 
 
 @pytest.fixture(scope="module")
-def native(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    """(RIAPCController.fmu, PUMA560Plant.fmu) of the installed binaries."""
-    try:
-        native_build.binaries_dir()
-    except FmuBuildError as exc:
-        pytest.skip(f"native FMU binaries not built ({exc})")
-    return native_build.build_all(tmp_path_factory.mktemp("dist"))
-
-
-@pytest.fixture(scope="module")
 def native_dirs(native: tuple[Path, Path], tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     out = []
     for fmu in native:

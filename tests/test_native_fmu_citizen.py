@@ -23,15 +23,6 @@ OK, DISCARD, ERROR = 0, 2, 3
 H = 0.001
 
 
-@pytest.fixture(scope="module")
-def native(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    try:
-        native_build.binaries_dir()
-    except FmuBuildError as exc:
-        pytest.skip(f"native FMU binaries not built ({exc})")
-    return native_build.build_all(tmp_path_factory.mktemp("dist"))
-
-
 def _ref():
     from riapc.model import trajectory
 

@@ -17,22 +17,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from riapc.errors import FmuBuildError
-from riapc.fmi import native_build
 from riapc.fmi.calls import FmiCallError, FmuInstance
 
 pytestmark = pytest.mark.fmu
 OK, DISCARD, ERROR = 0, 2, 3
 H = 0.001
-
-
-@pytest.fixture(scope="module")
-def native(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    try:
-        native_build.binaries_dir()
-    except FmuBuildError as exc:
-        pytest.skip(f"native FMU binaries not built ({exc})")
-    return native_build.build_all(tmp_path_factory.mktemp("dist"))
 
 
 def _raw(inst: FmuInstance, fname: str, *args) -> int:
