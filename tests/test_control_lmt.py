@@ -162,6 +162,7 @@ def test_lp_against_highs_random(kind):
         D, e, s = random_instance(rng, kind)
         res = lp2.solve_weights(D, e, s)
         assert res.lam_lq >= 0 and res.lam_ml >= 0 and res.lam_tail >= 0
+        # lam_lq = 1 - y1 - y2 (2 roundings), summed back (2 more), all in [0,1]: at most 4u = 2 ulp of 1 < 1e-15
         assert res.lam_lq + res.lam_ml + res.lam_tail == pytest.approx(1.0, abs=1e-15)
         status, value, acc = highs_lp(D, e)
         if status == 0 and res.feasible:
@@ -477,7 +478,7 @@ def test_plan_cost_is_the_cost_of_the_combined_plan():
         zt = tl.reanchor(rng.normal(size=(2, 4)), x, "ml")
         H = tl.plan_gram(P, S, x, zt)
         rho = max(np.abs(np.linalg.eigvals(Phi[1])).max(), np.abs(np.linalg.eigvals(Phi[0])).max())
-        steps = int(np.log(1e-18) / np.log(rho)) + 50
+        steps = int(np.log(1e-18) / np.log(rho)) + 50  # a geometric tail: rho^steps < 1e-18, far below rel=1e-9
         lam = rng.dirichlet(np.ones(3))
         J = cost_1_of_plan(A, B, V, W, K, Phi, lam[0] * x + lam[2] * zt[0], lam[1] * x + lam[2] * zt[1], steps)
         # (1) = the cost summed from j = 0 minus x0^T V x0, a constant every plan from x shares.
@@ -500,7 +501,7 @@ def test_plan_cost_blocks_against_explicit_sums():
         ref[0] += Fa.T @ (np.diag(V) + K[0].T * W @ K[1]) @ Fb
         ref[1] += Fb.T @ (np.diag(V) + K[1].T * W @ K[1]) @ Fb
         Fa, Fb = Phi[0] @ Fa, Phi[1] @ Fb
-        if np.abs(Fb).max() < 1e-18:
+        if np.abs(Fb).max() < 1e-18:  # truncation: Phi_ML^j below 1e-18 of Phi_ML^0 = I; a geometric tail far below rtol
             break
     np.testing.assert_allclose(S, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
     # S_aa = P_LQ: the LQ closed loop's own cost is the DARE solution.
@@ -618,7 +619,7 @@ def test_closed_loop_through_a_jump(mode, objective):
     assert out["feasible"].all()
     assert not out["saturated"].any()
     assert np.all(np.abs(out["tau"]) <= np.asarray((75.0, 36.0, 11.0, 8.0, 8.0, 8.0)))
-    np.testing.assert_allclose(out["lam"].sum(axis=1), 1.0, atol=1e-15)
+    np.testing.assert_allclose(out["lam"].sum(axis=1), 1.0, atol=1e-15)  # 1 - y1 - y2 summed back: 4u = 2 ulp of 1
     assert out["lam"][:, 1:].max() > 0.5  # the constraints were active
     assert np.abs(out["err"][-1, 1:3]).max() < 0.2  # converging after the 0.2 rad jump
 
@@ -646,6 +647,7 @@ if hypothesis is not None:
         D, e, s = inst
         res = lp2.solve_weights(D, e, s)
         y = np.array([res.lam_ml, res.lam_tail])
+        # (1 - y1) - y2 against 1 - (y1 + y2), terms in [0,1]: 2 roundings each, at most 2 ulp of 1 < 1e-15
         assert y.min() >= 0.0 and y.sum() <= 1.0 and res.lam_lq == pytest.approx(1.0 - y.sum(), abs=1e-15)
         status, value, acc = highs_lp(D, e)
         if res.feasible:
