@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.linalg
 from scipy.optimize import linprog, minimize
 
 import numerics
@@ -52,6 +53,26 @@ def own_rows_tol(D, e) -> np.ndarray:
     return (lp2.RTOL + numerics.gamma(3)) * (np.abs(e) + np.abs(D).sum(axis=0))
 
 
+def alpha_tol(D, e, d, alpha) -> float:
+    """How far lp2's minimum weight may lie from LM's closed form on the same rows (d: LM's column).
+
+    Both end on the binding row r (the one through alpha): its ratio e_r / d_r costs a few roundings in
+    each (gamma(8) of alpha and 1); lp2 widens every row by RTOL times its size only where the exact
+    polygon is empty (a marginal instance, possible on another CPU), moving alpha by at most
+    RTOL (|e_r| + |D_r|_1) / |d_r|.
+    """
+    live = d != 0.0
+    if not live.any():
+        return numerics.gamma(8)
+    r = np.flatnonzero(live)[np.argmin(np.abs(d[live] * alpha - e[live]))]
+    return numerics.gamma(8) * (1.0 + alpha) + lp2.RTOL * (abs(e[r]) + np.abs(D[:, r]).sum()) / abs(d[r])
+
+
+def violation_tol(D, e, s) -> float:
+    """Rounding of a least violation max_r (D_r.y - e_r) / s_r (y in the triangle): gamma(8) of the rows' size."""
+    return numerics.gamma(8) * (1.0 + float(np.max((np.abs(D).sum(axis=0) + np.abs(e)) / s)))
+
+
 def highs_lp(D, e, q=(1.0, 1.0)):
     """min q.y s.t. D^T y <= e, y >= 0, y1 + y2 <= 1 by HiGHS: (status, value, its accuracy)."""
     A = np.vstack([D.T, [[1.0, 1.0]]])
@@ -88,7 +109,7 @@ def enumerate_qp(D, e, M, q):
     """
     G = np.hstack([D, [[-1.0, 0.0, 1.0], [0.0, -1.0, 1.0]]])
     c = np.concatenate([e, [0.0, 0.0, 1.0]])
-    tol = 1e-12 * (np.abs(c) + np.abs(G).sum(axis=0))
+    tol = lp2.RTOL * (np.abs(c) + np.abs(G).sum(axis=0))  # lp2's own row tolerance: both search one widened polygon
 
     def f(y):
         return q @ y + y @ M @ y
@@ -104,13 +125,15 @@ def enumerate_qp(D, e, M, q):
         p = c[i] * g / gg
         d = np.array([-g[1], g[0]]) / np.sqrt(gg)
         a = G.T @ d
+        # a_j = g_j.d, d rounded from a normalisation: |error| <= gamma(4) |g_j|_1 |d|_inf; below it, parallel
+        par = numerics.gamma(4) * np.abs(G).sum(axis=0)
         sl = c + tol - G.T @ p
-        if np.any((np.abs(a) < 1e-14) & (sl < 0.0)):
+        if np.any((np.abs(a) <= par) & (sl < 0.0)):
             continue
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = sl / a
-        hi = np.min(ratio[a > 1e-14], initial=np.inf)
-        lo = np.max(ratio[a < -1e-14], initial=-np.inf)
+        hi = np.min(ratio[a > par], initial=np.inf)
+        lo = np.max(ratio[a < -par], initial=-np.inf)
         if lo > hi:
             continue
         aa, bb = d @ M @ d, 2 * p @ M @ d + q @ d
@@ -193,7 +216,8 @@ def test_single_point_is_found_exactly():
     D = np.array([[1.0, -1.0, 0.0, -1.0], [0.0, 0.0, 1.0, -1.0]])
     e = np.array([0.25, -0.25, 0.5, -0.75])
     res = lp2.solve_weights(D, e)
-    assert res.feasible and (res.lam_ml, res.lam_tail) == pytest.approx((0.25, 0.5), abs=1e-12)
+    # lp2 widens row r by RTOL (|e_r| + |D_r|_1): y1 within 1.25 RTOL of 0.25, y2 within 4 RTOL of 0.5
+    assert res.feasible and (res.lam_ml, res.lam_tail) == pytest.approx((0.25, 0.5), abs=4 * lp2.RTOL)
     res = lp2.solve_weights(D, e + np.array([0, 0, 0, -1e-6]))  # now empty
     assert not res.feasible and res.violation > 0
 
@@ -254,6 +278,9 @@ def test_qp_against_enumeration_and_slsqp():
             continue
         checked += 1
         ref = enumerate_qp(D, e, M, q)
+        # Two exact minimisers over one polygon: they differ by the rounding of their vertex and 1-D
+        # formulas (gamma(8)) times a vertex's conditioning 1/sin(angle); 1e-10 needs rows within 1e-5 rad
+        # of parallel to be reached, 6 orders above what two CPUs' rounding can change.
         assert res.objective == pytest.approx(ref, rel=1e-10, abs=1e-9), trial
         if trial % 8 == 0:  # SLSQP from the solution's neighbourhood and from the centroid
             cons = [{"type": "ineq", "fun": lambda y: e - D.T @ y}, {"type": "ineq", "fun": lambda y: 1 - y.sum()}]
@@ -262,7 +289,10 @@ def test_qp_against_enumeration_and_slsqp():
                 minimize(f, y0, method="SLSQP", bounds=[(0, 1)] * 2, constraints=cons, options={"ftol": 1e-14}).fun
                 for y0 in (np.array([1 / 3, 1 / 3]), np.array([res.lam_ml, res.lam_tail]) + 0.01)
             )
-            assert res.objective <= best + 1e-7
+            # SLSQP has no feasibility tolerance to set: its point may violate a row by ~its last step's
+            # linearisation error and undercut the exact minimum by multiplier x violation; 1e-7 is
+            # HiGHS's documented feasibility scale (HIGHS_TOL), 8 orders above rounding.
+            assert res.objective <= best + HIGHS_TOL
     assert checked > 150
 
 
@@ -336,14 +366,15 @@ def test_lmt_with_tail_weight_zero_is_lm(seed):
         for M in (None, np.array([[2.0, 0.3], [0.3, 1.0]])):
             z = lp2.solve_weights(Dz, ez, sz, M=M)
             assert z.feasible and z.lam_tail == 0.0
-            assert z.lam_ml == pytest.approx(lm.alpha, abs=1e-12)
+            assert z.lam_ml == pytest.approx(lm.alpha, abs=alpha_tol(Dz, ez, Dz[0], lm.alpha))
         # LMT is feasible whenever LM or LT is, and never further from LQ.
-        assert lmt.feasible and lmt.lam_ml + lmt.lam_tail <= lm.alpha + 1e-12
+        assert lmt.feasible and lmt.lam_ml + lmt.lam_tail <= lm.alpha + alpha_tol(D, e, D[0], lm.alpha)
     if lt.feasible:
-        assert lmt.feasible and lmt.lam_ml + lmt.lam_tail <= lt.alpha + 1e-12
+        assert lmt.feasible and lmt.lam_ml + lmt.lam_tail <= lt.alpha + alpha_tol(D, e, D[1], lt.alpha)
     if not lmt.feasible:  # the triangle contains both segments: never a larger least violation
         assert not lm.feasible and not lt.feasible
-        assert lmt.violation <= lm.violation + 1e-9 and lmt.violation <= lt.violation + 1e-9
+        vt = violation_tol(D, e, s)
+        assert lmt.violation <= lm.violation + vt and lmt.violation <= lt.violation + vt
 
 
 def test_tail_equal_to_ml_makes_lmt_lm():
@@ -353,7 +384,7 @@ def test_tail_equal_to_ml_makes_lmt_lm():
     lmt = lp2.solve_weights(D, r["e"], r["s"])
     assert lmt.feasible == lm.feasible
     if lm.feasible:
-        assert lmt.lam_ml + lmt.lam_tail == pytest.approx(lm.alpha, abs=1e-12)
+        assert lmt.lam_ml + lmt.lam_tail == pytest.approx(lm.alpha, abs=alpha_tol(D, r["e"], D[0], lm.alpha))
 
 
 # ----------------------------------------------------------------------------- the tail
@@ -363,9 +394,12 @@ def test_reanchor_components_add_up_to_the_measured_state():
     prev = rng.normal(size=(2, 12))
     for mode, c in (("ml", 1), ("lq", 0)):
         z = tl.reanchor(prev, x, mode)
-        np.testing.assert_allclose(z.sum(axis=0), x, rtol=0, atol=1e-15)
+        size = np.abs(x) + np.abs(prev).sum(axis=0)
+        # z_c = fl(x - z_other); adding z_other back: two roundings of at most u * size each
+        assert np.all(np.abs(z.sum(axis=0) - x) <= numerics.gamma(2) * size)
         np.testing.assert_array_equal(z[1 - c], prev[1 - c])  # the other component keeps its plan
-        np.testing.assert_allclose(z[c] - prev[c], x - prev.sum(axis=0), atol=1e-15)  # + the innovation
+        # + the innovation: each side is x - a - b in two roundings, gamma(2) * size apart from it
+        assert np.all(np.abs((z[c] - prev[c]) - (x - prev.sum(axis=0))) <= 2 * numerics.gamma(3) * size)
         first = tl.reanchor(None, x, mode)  # no previous plan: the ML (or LQ) solution itself
         np.testing.assert_array_equal(first[c], x)
         np.testing.assert_array_equal(first[1 - c], 0.0)
@@ -388,18 +422,26 @@ def test_shifted_lm_plan_is_the_previous_prediction():
     u_prev = (1 - alpha) * U[:, 0, :, 0] + alpha * U[:, 1, :, 0]
     x_pred = (1 - alpha) * X[1, 0, :, 0] + alpha * X[1, 1, :, 0]  # x^(k|k-1)
     z = tl.advance(X[1], (1 - alpha, alpha, 0.0))
-    np.testing.assert_allclose(z.sum(axis=0), x_pred, rtol=1e-14, atol=1e-15)
+    terms = np.abs((1 - alpha) * X[1, 0, :, 0]) + np.abs(alpha * X[1, 1, :, 0])
+    # the same two products, summed in another order: gamma(3) of the terms each
+    assert np.all(np.abs(z.sum(axis=0) - x_pred) <= 2 * numerics.gamma(3) * terms)
     zt = tl.reanchor(z, x_pred, "ml")  # the measured state is the prediction: e = 0
-    np.testing.assert_allclose(zt, z, rtol=0, atol=1e-15)
+    # e = x_pred - z_a - z_b is the rounding of that sum; z_b moves by it (and one more rounding)
+    assert np.all(np.abs(zt - z) <= 3 * numerics.gamma(3) * terms)
     X2, U2 = tl.predict(Phi, K, x_pred, zt, nc)
     u_tail = tl.sequences(X2, U2, n)[2]
-    np.testing.assert_allclose(u_tail[:-1], u_prev[1:], rtol=1e-12, atol=1e-12)
+    # The same chain of j <= nc + 1 products with Phi (2n terms each) and one with K: its rounding is
+    # bounded by gamma(2n (nc + 2) + n) times |K| |Phi|^j |x| (running error bound of a product chain).
+    g = numerics.gamma(2 * n * (nc + 2) + n)
+    chain = [np.abs(K[c]) @ np.linalg.matrix_power(np.abs(Phi[c]), j) @ np.abs(x) for c in (0, 1) for j in range(nc + 2)]
+    bound = g * np.max(chain) * 4  # four such chains meet in each difference (two per side)
+    assert np.abs(u_tail[:-1] - u_prev[1:]).max() <= bound
     Pl, Pm = np.linalg.matrix_power(Phi[0], nc + 1), np.linalg.matrix_power(Phi[1], nc + 1)
     last = (1 - alpha) * K[0] @ Pl @ x + alpha * K[1] @ Pm @ x
-    np.testing.assert_allclose(u_tail[-1], last, rtol=1e-10, atol=1e-10)
-    # A single gain on the summed predicted state is *not* the shifted plan:
+    assert np.abs(u_tail[-1] - last).max() <= bound
+    # A single gain on the summed predicted state is *not* the shifted plan (a structural gap, not rounding):
     mix = ((1 - alpha) * K[0] + alpha * K[1]) @ (Pl * (1 - alpha) + Pm * alpha) @ x
-    assert np.abs(mix - last).max() > 1e-3 * np.abs(last).max()
+    assert np.abs(mix - last).max() > 1e6 * bound
 
 
 def test_tail_keeps_the_previous_plans_feasibility():
@@ -423,8 +465,11 @@ def test_tail_keeps_the_previous_plans_feasibility():
         zt = tl.reanchor(tl.advance(X[1], lam), x_next, "ml")
         X2, U2 = tl.predict(Phi, K, x_next, zt, nc)
         D2, e2, s2 = tl.lmt_rows(tau_long[1:], *tl.sequences(X2, U2, n), r["tau_max"], r["dq_max"])
-        viol_tail = np.max((D2[1] - e2) / s2)  # lambda_tail = 1
-        assert viol_tail <= 1e-9, seed
+        # lambda_tail = 1: <= 0 exactly (the plan is shifted); what is left is the rounding of the two
+        # predictions' product chains (as above) in each row, relative to the row's terms
+        rows_size = (np.abs(D2).sum(axis=0) + np.abs(e2)) / s2
+        viol_tail = np.max((D2[1] - e2) / s2 - 4 * numerics.gamma(2 * n * (nc + 3) + n) * rows_size)
+        assert viol_tail <= 0.0, seed
         assert interpolation.solve_alpha(D2[1], e2, s2).feasible
         assert lp2.solve_weights(D2, e2, s2).feasible
         found += 1
@@ -438,8 +483,10 @@ def test_advance_is_the_plan_one_sample_ahead():
     xa = lam[0] * x + lam[2] * zt[0]
     xb = lam[1] * x + lam[2] * zt[1]
     z = tl.advance(X[1], lam)
-    np.testing.assert_allclose(z[0], Phi[0] @ xa, rtol=1e-13, atol=1e-15)
-    np.testing.assert_allclose(z[1], Phi[1] @ xb, rtol=1e-13, atol=1e-15)
+    # Phi (l x + l_T z) against l Phi x + l_T Phi z: 2n-term products and 3 more roundings, both sides
+    g = 2 * numerics.gamma(2 * x.size + 3)
+    assert np.all(np.abs(z[0] - Phi[0] @ xa) <= g * np.abs(Phi[0]) @ (np.abs(lam[0] * x) + np.abs(lam[2] * zt[0])))
+    assert np.all(np.abs(z[1] - Phi[1] @ xb) <= g * np.abs(Phi[1]) @ (np.abs(lam[1] * x) + np.abs(lam[2] * zt[1])))
 
 
 # ----------------------------------------------------------------------------- the cost (1)
@@ -455,6 +502,15 @@ def small_system(rng, nx=4, nu=2):
     return A, B, V, W, P, K, Phi
 
 
+def stein_rel_error(Phi: np.ndarray, terms: int) -> float:
+    """Relative accuracy of a plan cost: the Stein solution S's rounding amplified by its conditioning
+    1 / sep (sep: the smallest singular value of I - kron(F^T, F^T), F = blockdiag(Phi_LQ, Phi_ML)),
+    plus the rounding of an explicit ``terms``-term sum of the same cost."""
+    F = scipy.linalg.block_diag(Phi[0], Phi[1])
+    sep = float(np.linalg.svd(np.eye(F.size) - np.kron(F.T, F.T), compute_uv=False)[-1])
+    return numerics.gamma(4 * terms) + numerics.gamma(8 * Phi.shape[1]) / sep
+
+
 def cost_1_of_plan(A, B, V, W, K, Phi, za, zb, steps):
     """The paper's cost (1), sum_j x_{j+1}^T V x_{j+1} + u_j^T W u_j, of a decomposition plan, summed
     explicitly; each step also checks that the plan is a trajectory of the model, x+ = A x + B u."""
@@ -464,7 +520,9 @@ def cost_1_of_plan(A, B, V, W, K, Phi, za, zb, steps):
         u = -(K[0] @ za + K[1] @ zb)
         za, zb = Phi[0] @ za, Phi[1] @ zb
         x_next = za + zb
-        np.testing.assert_allclose(x_next, A @ x + B @ u, rtol=0, atol=1e-12 * (1 + np.abs(x).max()))
+        # Phi = A - B K was rounded once, and each side is a chain of (nx + nu)-term products
+        size = np.abs(A) @ (np.abs(za) + np.abs(zb)) + np.abs(B) @ (np.abs(K[0]) @ np.abs(za) + np.abs(K[1]) @ np.abs(zb))
+        assert np.all(np.abs(x_next - (A @ x + B @ u)) <= 4 * numerics.gamma(A.shape[0] + B.shape[1] + 2) * size)
         J += x_next @ (V * x_next) + u @ (W * u)
     return J
 
@@ -482,34 +540,42 @@ def test_plan_cost_is_the_cost_of_the_combined_plan():
         lam = rng.dirichlet(np.ones(3))
         J = cost_1_of_plan(A, B, V, W, K, Phi, lam[0] * x + lam[2] * zt[0], lam[1] * x + lam[2] * zt[1], steps)
         # (1) = the cost summed from j = 0 minus x0^T V x0, a constant every plan from x shares.
-        assert lam @ H @ lam - x @ (V * x) == pytest.approx(J, rel=1e-9)
+        rel = stein_rel_error(Phi, steps)
+        scale = np.abs(lam) @ np.abs(H) @ np.abs(lam) + x @ (V * x)  # what the difference is relative to
+        assert abs(lam @ H @ lam - x @ (V * x) - J) <= rel * scale
         M, g = tl.weights_hessian(H)
         y = lam[1:]
-        assert H[0, 0] + 2 * g @ y + y @ M @ y == pytest.approx(lam @ H @ lam, rel=1e-12)
-        # LQ minimises (1): no linear term, M positive semi-definite.
-        assert np.abs(g).max() <= 1e-9 * H[0, 0]
-        assert np.linalg.eigvalsh(M).min() >= -1e-9 * np.abs(M).max()
+        # an identity of 9-term sums of H's entries: gamma(12) of the terms' size
+        assert abs(H[0, 0] + 2 * g @ y + y @ M @ y - lam @ H @ lam) <= numerics.gamma(12) * 4 * scale
+        # LQ minimises (1): no linear term, M positive semi-definite, up to S_aa's distance from the DARE
+        # solution P (each judged by its own DARE residual) and the Stein solution's accuracy.
+        dP = numerics.solution_difference_bound(A, B, np.diag(V), np.diag(W), P, S[0]) / np.linalg.norm(P)
+        assert np.abs(g).max() <= (dP + rel) * np.abs(H).max() * 4
+        assert np.linalg.eigvalsh(M).min() >= -(rel * 4 + numerics.gamma(8)) * np.abs(M).max()
 
 
 def test_plan_cost_blocks_against_explicit_sums():
     rng = np.random.default_rng(8)
     A, B, V, W, P, K, Phi = small_system(rng)
     S, _ = tl.plan_cost(Phi, K, V, W)
-    ref = np.zeros((2, 4, 4))
+    ref, size = np.zeros((2, 4, 4)), np.zeros((2, 4, 4))
     Fa, Fb = np.eye(4), np.eye(4)
-    for _ in range(20000):
-        ref[0] += Fa.T @ (np.diag(V) + K[0].T * W @ K[1]) @ Fb
-        ref[1] += Fb.T @ (np.diag(V) + K[1].T * W @ K[1]) @ Fb
+    for j in range(20000):
+        t = Fa.T @ (np.diag(V) + K[0].T * W @ K[1]) @ Fb, Fb.T @ (np.diag(V) + K[1].T * W @ K[1]) @ Fb
+        ref += t
+        size += np.abs(t)
         Fa, Fb = Phi[0] @ Fa, Phi[1] @ Fb
         if np.abs(Fb).max() < 1e-18:  # truncation: Phi_ML^j below 1e-18 of Phi_ML^0 = I; a geometric tail far below rtol
             break
-    np.testing.assert_allclose(S, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
+    # the Stein solution's accuracy and the explicit sum's rounding, relative to the terms summed
+    assert np.all(np.abs(S - ref) <= stein_rel_error(Phi, j + 1) * (size + np.abs(S)))
     # S_aa = P_LQ: the LQ closed loop's own cost is the DARE solution.
     Saa, Fa = np.zeros((4, 4)), np.eye(4)
     for _ in range(5000):
         Saa += Fa.T @ (np.diag(V) + K[0].T * W @ K[0]) @ Fa
         Fa = Phi[0] @ Fa
-    np.testing.assert_allclose(Saa, P, rtol=1e-9)
+    # two computed DARE solutions (K = K(P)), each judged by its own residual
+    assert np.linalg.norm(Saa - P) <= numerics.solution_difference_bound(A, B, np.diag(V), np.diag(W), P, Saa)
     with pytest.raises(lp2.RiapcError):
         tl.plan_cost(np.stack([np.eye(4) * 1.01, Phi[1]]), K, V, W)
 
@@ -526,13 +592,17 @@ def test_shifted_plan_costs_one_stage_less():
     u0 = lam[0] * U[0, 0, :, 0] + lam[1] * U[0, 1, :, 0] + lam[2] * U[0, :, :, 1].sum(axis=0)
     x1 = A @ x + B @ (-u0)
     z1 = tl.advance(X[1], lam)
-    np.testing.assert_allclose(z1.sum(axis=0), x1, rtol=1e-12, atol=1e-14)
+    xa, xb = lam[0] * x + lam[2] * zt[0], lam[1] * x + lam[2] * zt[1]
+    size = np.abs(A) @ (np.abs(xa) + np.abs(xb)) + np.abs(B) @ (np.abs(K[0]) @ np.abs(xa) + np.abs(K[1]) @ np.abs(xb))
+    # as in cost_1_of_plan: Phi = A - B K rounded once, (nx + nu)-term products and the weighted sums
+    assert np.all(np.abs(z1.sum(axis=0) - x1) <= 4 * numerics.gamma(A.shape[0] + B.shape[1] + 4) * size)
     H = tl.plan_gram(P, S, x, zt)
     H1 = tl.plan_gram(P, S, x1, z1)  # the pure tail at k+1 is lambda = (0, 0, 1)
     J_plan = np.asarray(lam) @ H @ np.asarray(lam) - x @ (V * x)
     J_tail = H1[2, 2] - x1 @ (V * x1)
     stage = x1 @ (V * x1) + u0 @ (W * u0)
-    assert J_tail == pytest.approx(J_plan - stage, rel=1e-10)
+    scale = np.abs(lam) @ np.abs(H) @ np.abs(lam) + abs(H1[2, 2]) + x @ (V * x) + 2 * x1 @ (V * x1) + u0 @ (W * u0)
+    assert abs(J_tail - (J_plan - stage)) <= stein_rel_error(Phi, 1) * scale  # S's accuracy, both grams
 
 
 # ----------------------------------------------------------------------------- a closed loop
@@ -670,12 +740,16 @@ if hypothesis is not None:
         q = np.abs(L[:, 0]) if with_q else np.zeros(2)
         res = lp2.solve_weights(D, e, s, M=M, q=q)
         f = lambda y1, y2: q[0] * y1 + q[1] * y2 + np.array([y1, y2]) @ M @ np.array([y1, y2])
-        assert res.objective == pytest.approx(f(res.lam_ml, res.lam_tail), abs=1e-9 * (1 + np.abs(M).max()))
+        # the reported objective is f at the returned point: rounding of f's 6 terms (y in the triangle)
+        f_size = np.abs(q).sum() + np.abs(M).sum()
+        assert res.objective == pytest.approx(f(res.lam_ml, res.lam_tail), abs=2 * numerics.gamma(6) * f_size)
         for col, pick in ((0, lambda a: (a, 0.0)), (1, lambda a: (0.0, a))):
             one = interpolation.solve_alpha(D[col], e, s)
             if one.feasible:  # the LM (or LT) point is a candidate: the QP is feasible and no worse
                 assert res.feasible
-                assert res.objective <= f(*pick(one.alpha)) + 1e-9 * (1 + abs(f(*pick(one.alpha))))
+                # no worse, up to alpha's own tolerance times f's slope on the segment (|q| + 2 |M|)
+                slack = alpha_tol(D, e, D[col], one.alpha) * (np.abs(q).max() + 2 * np.abs(M).sum())
+                assert res.objective <= f(*pick(one.alpha)) + slack + 2 * numerics.gamma(6) * f_size
 else:  # pragma: no cover
 
     @pytest.mark.fuzz

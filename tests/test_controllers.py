@@ -43,9 +43,20 @@ def test_tracks_nominal_reference(model, ref, name):
     c = make_controller(name, model, ref)
     tr = simulate(c, _plant(model, ref, 1.5), ref, 1.5, 3.0)
     err = np.abs(tr.error).max()
-    # Measured (this very run, 1.5-3.0 s): 5.8e-6 rad for every controller (the RK4 plant is the
-    # controller's own model; the error is the Euler linearisation's).  Over 0-6 s: 1.0e-4 rad.
-    assert err < 2e-5
+    # The plant is the controller's own model, so what is left is the sampling: tau_N held over a step
+    # while the reference's acceleration moves with its jerk j kicks the state by w = (h^3/6 j, h^2/2 j)
+    # per step, which the closed loop Phi = A - B K sums to at most sum_k |Phi^k| w (first order; x2 for
+    # the neglected O(h^2) linearisation and coupling terms).  Measured: 5.8e-6 rad against 1.05e-5.
+    h, k0, k1 = ref.h, ref.index(1.5), ref.index(3.0)
+    jerk = np.abs(np.diff(ref.qdd[k0 : k1 + 1], axis=0)).max(axis=0) / h
+    w = np.concatenate([h**3 / 6 * jerk, h**2 / 2 * jerk])
+    A, B = c.model_matrices
+    Phi = A - B @ c.gains[0]
+    bound, P = np.zeros_like(w), np.eye(w.size)
+    while np.abs(P).max() > 1e-16:  # a geometric sum (Phi stable): stop where its terms vanish
+        bound += np.abs(P) @ w
+        P = Phi @ P
+    assert err <= 2 * bound[: model.nv].max()
     assert not tr.saturated.any()
     assert tr.feasible.all()
 
@@ -112,7 +123,10 @@ def test_predicted_torques_within_bounds(model, ref):
         for j in range(s.horizon + 1):
             tau_n = ref.tau[min(kk + j, len(ref.tau) - 1)]
             pred = tau_n - (1 - info.alpha) * K_lq @ x_lq - info.alpha * K_ml @ x_ml
-            assert np.all(np.abs(pred) <= tm * (1 + 1e-12)), (k, j)
+            # The controller's rows hold exactly at alpha; re-predicting here rounds each 2n-term
+            # product chain differently: gamma(2n (n_c + 2)) of the terms' size, both sides.
+            size = np.abs(tau_n) + (1 - info.alpha) * np.abs(K_lq) @ np.abs(x_lq) + info.alpha * np.abs(K_ml) @ np.abs(x_ml)
+            assert np.all(np.abs(pred) <= tm + 2 * numerics.gamma(2 * x.size * (s.horizon + 2)) * size * (j + 1)), (k, j)
             x_lq = (A - B @ K_lq) @ x_lq
             x_ml = (A - B @ K_ml) @ x_ml
         checked += info.alpha > 0
@@ -231,7 +245,10 @@ def test_relinearize_every_and_zoh(model, ref):
     for settings in (ControllerSettings(relinearize_every=10), ControllerSettings(discretization="zoh")):
         tr = simulate(make_controller("iapc", model, ref, settings), _plant(model, ref, 4.7, _jump(0.1)), ref, 4.7, 5.2)
         diff = np.abs(tr.q - base.q).max()
-        assert 0 < diff < 1e-3  # a different, close answer
+        # A different, close answer: Euler and ZOH differ by O(h^2 |A|^2) per step (h = 1 ms), relinearising
+        # every 10 steps by the model's change over 10 ms; over 0.5 s after a 0.1 rad jump both stay below
+        # 1 % of the jump (measured: 8.4e-5 and 2.5e-5 rad); > 0: the setting is used.
+        assert 0 < diff < 1e-3
 
 
 def test_bad_inputs(model, ref):
