@@ -2,15 +2,11 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import zipfile
-from pathlib import Path
 from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
-from fmpy.validation import validate_fmu
 
 from riapc.model import trajectory
 from riapc.fmi.cosim import CosimParameterError, FmuInstance, StepDiscarded
@@ -24,16 +20,7 @@ def _names(base: str) -> list[str]:
 
 
 # ------------------------------------------------------------------------------------- build checks
-def test_fmpy_validate(controller_fmu):
-    assert validate_fmu(str(controller_fmu)) == []
-
-
-def test_fmutool_check(controller_fmu):
-    exe = Path(sys.executable).with_name("fmutool")
-    proc = subprocess.run([str(exe), "-input", str(controller_fmu), "-check"], capture_output=True, text=True, timeout=60)
-    out = proc.stdout + proc.stderr
-    assert proc.returncode == 0, out
-    assert "No semantic error" in out and "compliant with FMI-2.0" in out, out
+# fmpy.validate and fmutool -check (no warning): tests/test_fmu_tools.py, for all four FMUs
 
 
 def test_model_description_contents(controller_fmu):

@@ -1,9 +1,9 @@
 """Clean exits (issue 18 item 3): no nanobind leak report at interpreter exit, and the pythonfmu FMUs
-in a plain C host (libpython preloaded) exit with status 0 and all of their output."""
+in a plain C host (libpython preloaded; docs/fmu.md's recipe, run as written) exit with status 0 and all of
+their output."""
 
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
 import sys
@@ -61,37 +61,39 @@ def _libpython() -> Path | None:
     return path if path.exists() else None
 
 
-def _extract(fmu: Path, where: Path) -> Path:
-    from fmpy import extract
-
-    return Path(extract(str(fmu), unzipdir=str(where)))
+#: The marker line before the C-host recipe's fenced block in docs/fmu.md.
+RECIPE_MARKER = "<!-- c-host recipe:"
 
 
-def test_c_host_runs_the_pythonfmu_pair_and_exits_cleanly(controller_fmu: Path, plant_fmu: Path, tmp_path: Path) -> None:
-    """riapc/fmi/c_host runs RIAPCController + PUMA560Plant (pythonfmu) for 20 ms with libpython preloaded
-    (docs/fmu.md's C-host recipe): status 0, its summary line printed, every row written.  pythonfmu
-    finalises Python from exit() in such a host; riapc._native's statics must outlive that."""
-    import fmpy
+def c_host_recipe() -> str:
+    """The ```bash block that follows :data:`RECIPE_MARKER` in docs/fmu.md, as written there."""
+    text = (ROOT / "docs" / "fmu.md").read_text(encoding="utf-8")
+    after = text.split(RECIPE_MARKER, 1)[1]
+    block = after.split("```bash\n", 1)[1].split("\n```", 1)[0]
+    assert "cmeel.prefix" in block and "LD_PRELOAD" in block, block
+    return block
 
+
+def test_c_host_recipe_runs_the_pythonfmu_pair_and_exits_cleanly(controller_fmu: Path, plant_fmu: Path, tmp_path: Path) -> None:
+    """docs/fmu.md's C-host recipe, run as written (under env -i: PATH=/usr/bin:/bin, and its three inputs),
+    runs RIAPCController + PUMA560Plant (pythonfmu) in riapc/fmi/c_host for 20 ms with libpython preloaded:
+    status 0, its summary line printed, every row written.  pythonfmu finalises Python from exit() in such a
+    host; riapc._native's statics must outlive that."""
     libpython = _libpython()
     if libpython is None:
         pytest.skip(f"no shared libpython for {sys.executable} (LIBDIR/LDLIBRARY = "
                     f"{sysconfig.get_config_var('LIBDIR')}/{sysconfig.get_config_var('LDLIBRARY')}): nothing to preload")
-    cc = shutil.which("cc") or shutil.which("gcc")
-    assert cc is not None, "a C compiler is needed to build riapc/fmi/c_host"
-    exe = tmp_path / "fmi2_host"
-    subprocess.run([cc, "-std=c11", "-O2", "-Wall", "-Werror", f"-I{Path(fmpy.__file__).parent / 'c-code'}",
-                    str(ROOT / "riapc" / "fmi" / "c_host" / "fmi2_host.c"), "-o", str(exe), "-ldl", "-lm"],
-                   check=True, capture_output=True, text=True)  # fmt: skip
-    dirs = [_extract(f, tmp_path / f.stem) for f in (controller_fmu, plant_fmu)]
-    site = [p for p in sys.path if p.endswith("site-packages")]
-    env = {"LD_PRELOAD": str(libpython), "PYTHONHOME": sys.base_prefix, "PYTHONPATH": os.pathsep.join(site),
-           "PATH": os.pathsep.join([str(Path(sys.executable).parent), "/usr/bin", "/bin"])}
-    csv = tmp_path / "loop.csv"
-    proc = subprocess.run([str(exe), str(dirs[0]), str(dirs[1]), "0.0", "0.02", "0.001", str(csv)], env=env,
+    assert shutil.which("cc", path="/usr/bin:/bin"), "a C compiler (cc) is needed to build riapc/fmi/c_host"
+    dist = tmp_path / "dist"
+    dist.mkdir()
+    for fmu in (controller_fmu, plant_fmu):
+        shutil.copy(fmu, dist / fmu.name)
+    work = tmp_path / "work"
+    env = {"PATH": "/usr/bin:/bin", "PY": sys.executable, "DIST": str(dist), "WORK": str(work)}
+    proc = subprocess.run(["/bin/bash", "-eo", "pipefail", "-c", c_host_recipe()], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=600)  # fmt: skip
     assert proc.returncode == 0, f"status {proc.returncode}\n{proc.stdout}\n{proc.stderr[-3000:]}"
     assert proc.stdout.startswith("steps 20 ") and "libpython yes" in proc.stdout, proc.stdout
     assert "leaked" not in proc.stderr, proc.stderr[-3000:]
-    rows = np.loadtxt(csv, delimiter=",")
+    rows = np.loadtxt(work / "loop.csv", delimiter=",")
     assert rows.shape == (20, 13) and np.isfinite(rows).all()

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -14,7 +12,6 @@ import pytest
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
-from fmpy.validation import validate_fmu
 
 from riapc.model import robots
 
@@ -78,16 +75,7 @@ def _gravity(q: np.ndarray) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------------- build checks
-def test_fmpy_validate(plant_fmu):
-    assert validate_fmu(str(plant_fmu)) == []
-
-
-def test_fmutool_check(plant_fmu):
-    exe = Path(sys.executable).with_name("fmutool")
-    proc = subprocess.run([str(exe), "-input", str(plant_fmu), "-check"], capture_output=True, text=True, timeout=60)
-    out = proc.stdout + proc.stderr
-    assert proc.returncode == 0, out
-    assert "No semantic error" in out and "compliant with FMI-2.0" in out, out
+# fmpy.validate and fmutool -check (no warning): tests/test_fmu_tools.py, for all four FMUs
 
 
 def test_model_description_contents(plant_fmu):

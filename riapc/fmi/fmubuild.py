@@ -26,7 +26,7 @@ from xml.dom import minidom
 from xml.etree import ElementTree as ET
 
 from riapc.errors import FmuBuildError, FmuError
-from riapc.fmi import description, interfaces
+from riapc.fmi import description, docpage, interfaces
 from riapc.fmi.interfaces import Interface
 from riapc.fmi.ssp import SSP_CONNECTIONS, SSP_NS, build_ssp
 from riapc.report.atomic import atomic_file
@@ -40,6 +40,7 @@ __all__ = [
     "complete_model_description",
     "complete_from_interface",
     "fmu_src_dir",
+    "run_platform",
     "SSP_NS",
 ]
 
@@ -209,15 +210,42 @@ def complete_model_description(
     return b"\n".join(line for line in pretty.splitlines() if line.strip()) + b"\n"
 
 
-def _rewrite_member(fmu: Path, member: str, data: bytes) -> None:
-    """Replace one member of the zip ``fmu`` atomically (temp zip in the same folder + os.replace)."""
+#: Folders of the pythonfmu archive that a riapc FMU leaves out: the native FMUs' binaries, which
+#: the pythonfmu FMU never runs (10.2 MB of its 12.1 MB; native_build zips them into the native FMUs).
+_LEFT_OUT = ("resources/riapc/_fmu_bin/",)
+
+
+def run_platform() -> str:
+    """The FMI 2.0 platform folder of this interpreter (``linux64``, ``win64``, ``darwin64``, ...).
+
+    The only platform a pythonfmu FMU built here runs on: its ``resources/riapc`` holds the
+    compiled core built for this machine, and pythonfmu's other binaries need a Python of their
+    own platform (its ``win64`` DLL imports ``python3.dll``).
+    """
+    bits = "64" if sys.maxsize > 2**32 else "32"
+    system = {"linux": "linux", "win32": "win", "darwin": "darwin"}.get(sys.platform, sys.platform)
+    return system + bits
+
+
+def _repack(fmu: Path, members: dict[str, bytes], platform: str) -> None:
+    """Rewrite the zip ``fmu`` atomically: ``members`` replaced or added, the binaries of every other
+    platform than ``platform`` and :data:`_LEFT_OUT` dropped (temp zip in the same folder + os.replace)."""
+
+    def kept(name: str) -> bool:
+        if name in members or name.startswith(_LEFT_OUT):
+            return False
+        return not (name.startswith("binaries/") and not name.startswith(f"binaries/{platform}/"))
+
     with atomic_file(fmu) as tmp:
         with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zout:
             for item in zin.infolist():
-                if item.filename == member:
-                    continue
-                zout.writestr(item, zin.read(item.filename))
-            zout.writestr(member, data)
+                if kept(item.filename):
+                    zout.writestr(item, zin.read(item.filename))
+            for name in sorted(members):
+                zout.writestr(name, members[name])
+        with zipfile.ZipFile(tmp) as z:
+            if not any(name.startswith(f"binaries/{platform}/") for name in z.namelist()):
+                raise FmuBuildError(f"{fmu.name}: pythonfmu packed no binaries/{platform}/ (the platform of this Python)")
 
 
 def _pythonpath_env() -> dict[str, str]:
@@ -290,7 +318,10 @@ def complete_from_interface(xml: bytes, interface: Interface | None = None) -> b
 
 
 def build(script: Path, out_dir: Path, extra_files: Iterable[Path] = (), interface: Interface | None = None) -> Path:
-    """Build one FMU from a pythonfmu script and complete its model description from its table.
+    """Build one FMU from a pythonfmu script, complete its model description from its table, add its documentation.
+
+    The FMU keeps only the binaries of :func:`run_platform` and leaves ``resources/riapc/_fmu_bin``
+    out (module docstring).
 
     Parameters
     ----------
@@ -348,5 +379,12 @@ def build(script: Path, out_dir: Path, extra_files: Iterable[Path] = (), interfa
         xml = description.read_xml(fmu)
     except FmuError as exc:
         raise FmuBuildError(str(exc)) from exc
-    _rewrite_member(fmu, "modelDescription.xml", complete_from_interface(xml, interface))
+    completed = complete_from_interface(xml, interface)
+    md = description.read(completed)
+    table = interface if interface is not None else interfaces.by_model_name(md.model_name)
+    n = max((len(md.names(v.name)) for v in table if v.size == interfaces.JOINTS), default=0)
+    platform = run_platform()
+    members = {"modelDescription.xml": completed,
+               **docpage.documentation_files(table, n, native=False, platforms=(platform,))}
+    _repack(fmu, members, platform)
     return fmu

@@ -14,7 +14,8 @@ with what they read at ``fmi2Instantiate``, all derived from the FMU's interface
 * ``resources/model.txt``: the arm (:func:`riapc.control.native.model_text` of the ``pin.Model``);
 * controller: ``resources/settings.txt`` (``ControllerSettings()``, :func:`riapc.control.native.settings_text`)
   and ``resources/reference.txt`` (the built-in reference: q, qd, qdd, tau_N per sample);
-* plant: ``resources/plant.txt`` (friction table, Coulomb band, step and perturbation limits).
+* plant: ``resources/plant.txt`` (friction table, Coulomb band, step and perturbation limits);
+* ``documentation/index.html`` and ``model.png`` (:mod:`riapc.fmi.docpage`, as the pythonfmu FMUs).
 
 The GUID is a hash of all of it, so a model description and resources of different builds are
 refused at ``fmi2Instantiate``.  No fmpy, no pythonfmu here.
@@ -35,7 +36,7 @@ from xml.etree import ElementTree as ET
 import numpy as np
 
 from riapc.errors import FmuBuildError
-from riapc.fmi import fmubuild, interfaces
+from riapc.fmi import docpage, fmubuild, interfaces
 from riapc.fmi.interfaces import Interface
 from riapc.installed import compiled_path
 from riapc.report.atomic import atomic_file
@@ -277,6 +278,9 @@ def build(
             z.writestr(info, data, compress_type=zipfile.ZIP_DEFLATED, compresslevel=1)  # level 1: ~5x faster, ~same size
         for name in sorted(files):
             z.writestr(f"resources/{name}", files[name])
+        platforms = sorted({name.split("/")[1] for name in z.namelist() if name.startswith("binaries/")})
+        for name, data in docpage.documentation_files(table, n, native=True, platforms=platforms, kind=kind).items():
+            z.writestr(name, data)  # documentation/index.html, model.png (riapc.fmi.docpage)
     return fmu
 
 
