@@ -113,13 +113,13 @@ def test_killed_sweep_leaves_a_summary_of_its_own_tasks(tmp_path: Path) -> None:
     env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parent.parent))
     small = _toml(tmp_path / "small.toml", 1, t_stop=4.9)
     assert subprocess.run([sys.executable, "-m", "riapc.cli", "sweep", str(small), "--workers", "1", "--out", str(out)],
-                          env=env, capture_output=True, timeout=120).returncode == 0
+                          env=env, capture_output=True, timeout=900).returncode == 0  # a hang guard, not a speed check
     assert _summary(out)["complete"] is True and _summary(out)["tasks_total"] == 2
     big = _toml(tmp_path / "big.toml", 40, t_stop=4.9)  # same identity: the first sample is resumed
     proc = subprocess.Popen([sys.executable, "-m", "riapc.cli", "sweep", str(big), "--workers", "1", "--out", str(out)],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
-        deadline = time.monotonic() + 90
+        deadline = time.monotonic() + 600  # a hang guard (a loaded 2-core CI machine starts Dask slowly)
         while time.monotonic() < deadline:
             with sqlite3.connect(out / "results.sqlite") as db:
                 if db.execute("SELECT COUNT(*) FROM results").fetchone()[0] >= 4:
