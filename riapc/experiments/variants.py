@@ -49,6 +49,8 @@ class Variant:
     overrides: tuple[tuple[str, Any], ...] = ()
     plant: tuple[tuple[str, float], ...] = ()
     """A sweep grid point's fixed values of plant distribution keys (``[axes] mass_scale = [...]``)."""
+    scenario: str = ""
+    """A sweep's base scenario label (``[sweep] scenario = [...]``); empty: the one base scenario."""
 
     def settings(self, base: ControllerSettings) -> ControllerSettings:
         """``base`` with the overrides (validated again)."""
@@ -132,6 +134,6 @@ def grid(bases: Sequence[Variant], axes: Sequence[tuple[str, Sequence[Any]]], pl
             sets = dict(b.overrides)
             sets.update((k, v) for k, v in p if k not in plant_keys)
             label = b.label + "".join(f"+{k}={_text(v)}" for k, v in p)
-            out.append(Variant(label, b.controller, tuple(sorted(sets.items())),
-                               tuple((k, float(v)) for k, v in p if k in plant_keys)))
+            out.append(dataclasses.replace(b, label=label, overrides=tuple(sorted(sets.items())),
+                                           plant=tuple((k, float(v)) for k, v in p if k in plant_keys)))
     return tuple(out)

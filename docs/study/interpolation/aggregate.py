@@ -1,49 +1,66 @@
-"""Collect the study's sweeps into one table, the summary and the figure (issue 14 item 3).
+"""Collect the study's sweep into one table, the summary and the figure (issue 14 item 3, issue 19 item 4).
 
     python docs/study/interpolation/aggregate.py results/interpolation docs/study/interpolation
 
-Reads ``<results>/<base>_<setting>/results.csv`` (``run_sweeps.py``) and writes into the output
-folder ``runs.csv`` (every run: base, setting, sample, controller, the sampled disturbance and
-payload, the metrics), ``summary.json`` (the map per base and controller, the paired comparison of
-the settings on the samples where LM's LP was infeasible and where it was not, the ML-factor
-table), ``tables.md`` (the tables of ``docs/interpolation.md`` section 8, with the per-step table of
-``why.json`` when ``why.py`` has written it into the same folder) and ``map.png``.
+Reads ``<results>/results.csv`` (``riapc sweep sweeps/interpolation.toml``: one row per sample and
+variant label ``<controller>+scenario=<base>[+interpolation=<mode>][+ml_input_factor=<f>]``) and
+writes into the output folder ``runs.csv`` (every run: base, setting, sample, controller, the
+sampled disturbance and payload, the metrics), ``summary.json`` (the map per base and controller,
+the paired comparison of the settings on the samples where LM's LP was infeasible and where it was
+not, the ML-factor table), ``tables.md`` (the tables of ``docs/interpolation.md`` section 8, with
+the per-step table of ``why.json`` when ``why.py`` has written it into the same folder) and
+``map.png``.
 """
 
 from __future__ import annotations
 
 import csv
 import json
-import re
 import sys
+import tomllib
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import make_files  # noqa: E402
+from riapc.experiments import sweep
 
+ROOT = Path(__file__).resolve().parents[3]
+SWEEP = ROOT / "sweeps" / "interpolation.toml"
 COLS = ("payload_mass_kg", "disturbance1_scale", "disturbance1_time_s", "max_error_rad", "rms_error_rad",
         "saturated_steps", "position_bound_violations", "infeasible_steps", "rho_max")
 UNITS = {"sensor_offset": "rad", "torque_pulse": "N m"}
+ML = {100.0: "_ml1e2", 1e6: "_ml1e6"}
 
 
-def load(results: Path) -> list[dict]:
-    settings = sorted(make_files.SETTINGS, key=len, reverse=True)
+def study() -> tuple[sweep.SweepSpec, dict[str, dict]]:
+    """The sweep file and, per base, its disturbance kind and size (joint 2 and 3 at scale 1) and whether
+    it samples a payload."""
+    spec = sweep.load_sweep(SWEEP)
+    bases = {}
+    for s in spec.scenarios:
+        dist = tomllib.loads(s.text)["disturbance"][0]
+        bases[s.label] = {"kind": dist["kind"], "size": dist["size"], "payload": "payload_mass" in s.distributions}
+    return spec, bases
+
+
+def setting(variant) -> str:
+    """The study's name of a variant's settings: the interpolation mode, ``_ml1e2``/``_ml1e6`` for the ML factor."""
+    o = dict(variant.overrides)
+    return o.get("interpolation", "lm") + ML.get(o.get("ml_input_factor"), "")
+
+
+def load(results: Path, spec: sweep.SweepSpec, bases: dict[str, dict]) -> list[dict]:
     rows = []
-    for path in sorted(results.glob("*/results.csv")):
-        name = path.parent.name
-        setting = next(s for s in settings if name.endswith("_" + s))
-        base = name[: -len(setting) - 1]
-        kind, size = make_files.BASES[base][3], json.loads(make_files.BASES[base][4])
-        for r in csv.DictReader(open(path)):
-            row = {"base": base, "setting": setting, "sample": int(r["sample"]), "controller": r["controller"],
-                   "status": r["status"]}
-            for c in COLS:
-                row[c] = float(r[c]) if r.get(c) not in (None, "") else None
-            row["size_j2"] = row["disturbance1_scale"] * size[1]  # signed size on joint 2 (joint 3 in proportion)
-            row["kind"] = kind
-            rows.append(row)
+    for r in csv.DictReader(open(results / "results.csv")):
+        v = spec.variant(r["controller"])
+        base = bases[v.scenario]
+        row = {"base": v.scenario, "setting": setting(v), "sample": int(r["sample"]), "controller": v.controller,
+               "status": r["status"]}
+        for c in COLS:
+            row[c] = float(r[c]) if r.get(c) not in (None, "") else None
+        row["size_j2"] = row["disturbance1_scale"] * base["size"][1]  # signed size on joint 2 (joint 3 in proportion)
+        row["kind"] = base["kind"]
+        rows.append(row)
     return rows
 
 
@@ -74,9 +91,9 @@ def stats(runs: list[dict]) -> dict:
             "diverged": sum(r["status"] == "diverged" for r in runs)}
 
 
-def summarise(rows: list[dict]) -> dict:
+def summarise(rows: list[dict], bases: dict[str, dict], compare: int) -> dict:
     doc = {"map": {}, "compare": {}, "ml_factor": {}}
-    for base in make_files.BASES:
+    for base in bases:
         for ctrl in ("iapc", "riapc"):
             lm = _sel(rows, base=base, setting="lm", controller=ctrl)
             if not lm:
@@ -85,10 +102,10 @@ def summarise(rows: list[dict]) -> dict:
             doc["map"][key] = {"samples": len(lm), "infeasible_runs": sum(r["infeasible_steps"] > 0 for r in lm),
                                "saturated_runs": sum(r["saturated_steps"] > 0 for r in lm),
                                "threshold_size_j2": threshold(lm),
-                               "unit": UNITS[make_files.BASES[base][3]]}
+                               "unit": UNITS[bases[base]["kind"]]}
             lm_by = {r["sample"]: r for r in lm}
-            there = {i for i, r in lm_by.items() if r["infeasible_steps"] > 0 and i < make_files.COMPARE_SAMPLES}
-            elsewhere = {i for i, r in lm_by.items() if r["infeasible_steps"] == 0 and i < make_files.COMPARE_SAMPLES}
+            there = {i for i, r in lm_by.items() if r["infeasible_steps"] > 0 and i < compare}
+            elsewhere = {i for i, r in lm_by.items() if r["infeasible_steps"] == 0 and i < compare}
             cmp = {}
             for setting in ("lm", "lt", "lmt", "lmt_qp"):
                 rs = _sel(rows, base=base, setting=setting, controller=ctrl)
@@ -103,8 +120,8 @@ def summarise(rows: list[dict]) -> dict:
             cmp["samples_lm_infeasible"] = sorted(there)
             doc["compare"][key] = cmp
         ml = {}
-        for setting in ("lm_ml1e2", "lm", "lm_ml1e6", "lmt", "lmt_ml1e6"):
-            rs = [r for r in _sel(rows, base=base, setting=setting, controller="iapc") if r["sample"] < make_files.COMPARE_SAMPLES]
+        for setting in ("lm_ml1e2", "lm", "lm_ml1e6", "lmt_ml1e2", "lmt", "lmt_ml1e6"):
+            rs = [r for r in _sel(rows, base=base, setting=setting, controller="iapc") if r["sample"] < compare]
             if rs and any(_sel(rows, base=base, setting="lm_ml1e6")):
                 ml[setting] = stats(rs)
         if ml:
@@ -165,24 +182,23 @@ def why_table(why: dict) -> str:
     return "\n".join(out) + "\n"
 
 
-def figure(rows: list[dict], path: Path) -> None:
+def figure(rows: list[dict], bases: dict[str, dict], path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    bases = list(make_files.BASES)
     fig, axes = plt.subplots(2, 4, figsize=(17, 8), layout="constrained")
     for ax, base in zip(axes.ravel(), bases):
         rs = _sel(rows, base=base, setting="lm", controller="iapc")
-        unc = make_files.BASES[base][7] is not None
+        unc = bases[base]["payload"]
         x = [r["size_j2"] for r in rs]
         y = [r["payload_mass_kg"] if unc else r["disturbance1_time_s"] for r in rs]
         c = [np.log10(1 + r["infeasible_steps"]) for r in rs]
         sc = ax.scatter(x, y, c=c, cmap="coolwarm", vmin=0, vmax=3.2, edgecolors="k")
         ax.axvline(0.0, color="0.7", lw=0.5)
         ax.set_title(base.replace("_", " "), fontsize=9)
-        ax.set_xlabel(f"signed size, joint 2 [{UNITS[make_files.BASES[base][3]]}]")
+        ax.set_xlabel(f"signed size, joint 2 [{UNITS[bases[base]['kind']]}]")
         ax.set_ylabel("payload [kg]" if unc else "onset [s]")
     fig.colorbar(sc, ax=axes, label="log10(1 + LM infeasible steps), iapc")
     fig.suptitle("Where LM's LP (11) becomes infeasible (IAPC, 4.7-6.0 s)")
@@ -191,7 +207,9 @@ def figure(rows: list[dict], path: Path) -> None:
 
 
 def main(results: Path, out: Path) -> None:
-    rows = load(results)
+    spec, bases = study()
+    rows = load(results, spec, bases)
+    compare = min(spec.samples_of(lab) for lab in spec.labels if "interpolation=" in lab)  # the paired blocks' samples
     out.mkdir(parents=True, exist_ok=True)
     keys = ["base", "setting", "sample", "controller", "status", "kind", "size_j2"] + list(COLS)
     with open(out / "runs.csv", "w", newline="") as f:
@@ -199,7 +217,7 @@ def main(results: Path, out: Path) -> None:
         w.writeheader()
         for r in sorted(rows, key=lambda r: (r["base"], r["setting"], r["sample"], r["controller"])):
             w.writerow(r)
-    doc = summarise(rows)
+    doc = summarise(rows, bases, compare)
     doc["tasks"] = len(rows)
     (out / "summary.json").write_text(json.dumps(doc, indent=1))
     text = tables(doc)
@@ -207,7 +225,7 @@ def main(results: Path, out: Path) -> None:
     if why.is_file():
         text += "\n" + why_table(json.loads(why.read_text()))
     (out / "tables.md").write_text(text)
-    figure(rows, out / "map.png")
+    figure(rows, bases, out / "map.png")
     print(f"{len(rows)} runs -> {out}/runs.csv, summary.json, tables.md, map.png")
 
 

@@ -2,10 +2,11 @@
 
     python docs/study/interpolation/why.py results/interpolation docs/study/interpolation/why.json
 
-For each base, the first samples of its LM map sweep (``results/interpolation/<base>_lm``) whose LM
-run had infeasible steps are run again with LMT (library engine, the sweep's own sample:
-``sample_parameters`` + ``apply_sample``), and at every step the rows the controller built are
-classified:
+For each base, the first samples of its LM map (the rows ``<controller>+scenario=<base>`` of
+``results/interpolation/results.csv``, ``riapc sweep sweeps/interpolation.toml``) whose LM run had
+infeasible steps are run again with LMT (library engine, the sweep's own sample of that base:
+``SweepSpec.for_scenario``, ``sample_parameters`` + ``apply_sample``), and at every step the rows
+the controller built are classified:
 
 * ``lm_infeasible``: LM's LP (11) on these rows (``D[0], e``) has no feasible alpha;
 * ``structural``: some row has no slope in either weight and is violated (``D[0]_r = D[1]_r = 0 >
@@ -18,12 +19,14 @@ classified:
 * ``cos``: the cosine between the ML and the tail columns ``D[0]``, ``D[1]`` over the rows LQ
   violates (``e < 0``): 1 means the weight triangle is flat, the tail a point on LM's segment.
 
-The runs' metrics are checked against the sweep's LMT rows where the sample is in both.
+The runs' metrics are checked against the sweep's LMT rows (``...+interpolation=lmt``) where the
+sample is in both.
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -56,16 +59,17 @@ def classify(D: np.ndarray, e: np.ndarray, s: np.ndarray, n: int, nc: int) -> di
             "cos": float(a @ b / (na * nb)) if na > 0 and nb > 0 else None}
 
 
-def run(sweep_file: Path, sample: int, controller: str) -> dict:
-    spec = sweep_spec.load_sweep(sweep_file)
-    base = sweep_spec.base_scenario(spec)
-    sc = sampling.apply_sample(base, sampling.sample_parameters(spec, sample, base))
+def run(spec: sweep_spec.SweepSpec, base_label: str, sample: int, controller: str) -> dict:
+    sub = spec.for_scenario(base_label)
+    base = sweep_spec.base_scenario(sub)
+    sc = sampling.apply_sample(base, sampling.sample_parameters(sub, sample, base))
+    sc = dataclasses.replace(sc, controller_settings=sc.controller_settings.replace(interpolation="lmt"))
     ref = sc.reference
     q0, v0 = sc.start_state()
     p = pl.Plant(sc.plant_model, sc.plant_settings, q0, v0)
     p.t = sc.t_start
     c = Controller(controller, sc.controller_model, ref, sc.controller_settings)
-    assert c.mode == "lmt", sweep_file
+    assert c.mode == "lmt", base_label
     steps = []
     solve = lp2.solve_weights
 
@@ -103,20 +107,18 @@ def run(sweep_file: Path, sample: int, controller: str) -> dict:
 
 
 def main(results: Path, out: Path) -> None:
+    spec = sweep_spec.load_sweep(ROOT / "sweeps" / "interpolation.toml")
+    every = list(csv.DictReader(open(results / "results.csv")))
     doc = {}
-    for lm_csv in sorted(results.glob("*_lm/results.csv")):
-        base = lm_csv.parent.name[: -len("_lm")]
-        lmt_file = ROOT / "sweeps" / "interpolation" / f"{base}_lmt.toml"
-        lmt_rows = {(int(r["sample"]), r["controller"]): r
-                    for r in csv.DictReader(open(results / f"{base}_lmt" / "results.csv"))} \
-            if (results / f"{base}_lmt" / "results.csv").is_file() else {}
-        rows = list(csv.DictReader(open(lm_csv)))
+    for base in sorted(spec.scenario_labels):
+        lmt_rows = {(int(r["sample"]), spec.variant(r["controller"]).controller): r for r in every
+                    if r["controller"].endswith(f"+scenario={base}+interpolation=lmt")}
         runs = []
         for controller in ("iapc", "riapc"):
-            picks = [int(r["sample"]) for r in rows if r["controller"] == controller and r["status"] != "error"
-                     and int(r["infeasible_steps"]) > 0][:PER_BASE]
+            rows = sorted((r for r in every if r["controller"] == f"{controller}+scenario={base}"), key=lambda r: int(r["sample"]))
+            picks = [int(r["sample"]) for r in rows if r["status"] != "error" and int(r["infeasible_steps"]) > 0][:PER_BASE]
             for i in picks:
-                r = run(lmt_file, i, controller)
+                r = run(spec, base, i, controller)
                 ref = lmt_rows.get((i, controller))
                 if ref is not None:  # same numbers as the sweep's LMT task
                     assert int(ref["infeasible_steps"]) == r["lmt_infeasible"], (base, i, controller)

@@ -3,7 +3,9 @@
 The modules, in the order of a sweep:
 
 :mod:`~riapc.experiments.sweep.spec`
-    the sweep file (TOML) -> :class:`SweepSpec` (format in that module's docstring);
+    the sweep file (TOML) -> :class:`SweepSpec` (format in that module's docstring), with
+    :mod:`~riapc.experiments.sweep.distributions` (``[distributions]``, per base scenario too) and
+    :mod:`~riapc.experiments.sweep.grids` (``[axes]`` or ``[[grid]]`` blocks -> labelled variants);
 :mod:`~riapc.experiments.sweep.sampling`
     sample ``i`` -> the true plant's deviations -> the sample's scenario (reproducible from
     ``(seed, i)`` only);

@@ -109,28 +109,31 @@ def run_sweep(
     if why is not None:
         raise SweepError(f"--out: {why}")
     out = Path(out)
-    base = base_scenario(spec)
-    labels = list(spec.labels)  # the variants: each controller crossed with the [axes] grid
+    sub = {s: spec.for_scenario(s) for s in spec.scenario_labels}  # per base scenario: its text, distributions
+    bases = {s: base_scenario(sp) for s, sp in sub.items()}
+    labels = list(spec.labels)  # the variants: each controller (and scenario) crossed with the grid(s)
     variant = {lab: spec.variant(lab) for lab in labels}
-    settings = {lab: v.settings(base.controller_settings) for lab, v in variant.items()}
-    n, m = base.controller_model.nv, len(base.disturbances)
+    settings = {lab: v.settings(bases[v.scenario].controller_settings) for lab, v in variant.items()}
+    first = next(iter(bases.values()))
+    n, m = first.controller_model.nv, len(first.disturbances)
     if engine == "fmu":
         for key in ("mass_scale", "inertia_scale", "length_scale"):
-            d = spec.distributions.get(key)
-            if d is not None and (d.per_link or key == "inertia_scale"):
-                raise SweepError(f"[distributions] {key}: --engine fmu has one mass_scale (mass and inertia) and one "
-                                 "length_scale for every link; use per_link = false, no inertia_scale, or --engine library")
+            for sp in sub.values():
+                d = sp.distributions.get(key)
+                if d is not None and (d.per_link or key == "inertia_scale"):
+                    raise SweepError(f"[distributions] {key}: --engine fmu has one mass_scale (mass and inertia) and one "
+                                     "length_scale for every link; use per_link = false, no inertia_scale, or --engine library")
         for lab, v in variant.items():
-            fmu_parameters(dataclasses.replace(base, controller_settings=settings[lab]), v.controller)
+            fmu_parameters(dataclasses.replace(bases[v.scenario], controller_settings=settings[lab]), v.controller)
     cols = columns(n, m)
     names = [c for c, _ in cols]
     ident = identity(spec, engine)
     db_path = out / DB_NAME
     done = read_status(db_path, cols, ident)  # creates nothing
-    todo = [(i, c) for i in range(spec.samples) for c in labels
-            if (i, c) not in done or (retry_errors and done[(i, c)] == "error")]
-    params = {(i, c): _sample(spec, i, base, variant[c]) for i, c in todo}
-    shash = hashlib.sha256(f"{spec.scenario_text}|{spec.t_start}|{spec.t_stop}".encode()).hexdigest()[:16]
+    todo = [(i, c) for i, c in spec.tasks if (i, c) not in done or (retry_errors and done[(i, c)] == "error")]
+    params = {(i, c): _sample(sub[variant[c].scenario], i, bases[variant[c].scenario], variant[c]) for i, c in todo}
+    shash = {s: hashlib.sha256(f"{sp.scenario_text}|{sp.t_start}|{sp.t_stop}".encode()).hexdigest()[:16]
+             for s, sp in sub.items()}
     own = cluster = None
     if todo and client is None:  # an unreachable scheduler fails here, before anything is written
         client, cluster = make_client(workers, scheduler, processes)
@@ -150,9 +153,10 @@ def run_sweep(
         write_outputs(db_path, spec, names, labels, out, False)  # from now on the summary says what is done
         if todo:
             for i, c in todo:
+                s = variant[c].scenario
                 task = {"sample": i, "controller": variant[c].controller, "overrides": list(variant[c].overrides),
-                        "engine": engine, "scenario_text": spec.scenario_text,
-                        "scenario_label": spec.scenario_label, "scenario_hash": shash, "t_start": spec.t_start,
+                        "engine": engine, "scenario_text": sub[s].scenario_text,
+                        "scenario_label": sub[s].scenario_label, "scenario_hash": shash[s], "t_start": spec.t_start,
                         "t_stop": spec.t_stop, "params": params[(i, c)], "fmus": task_fmus}
                 fut = client.submit(run_task, task, key=f"riapc-sweep-{i}-{c}-{uuid.uuid4().hex[:8]}", pure=False,
                                     retries=0)
@@ -197,8 +201,9 @@ def run_sweep(
 
 
 def _sample(spec: SweepSpec, i: int, base: Any, variant: Variant) -> dict[str, Any]:
-    """Sample ``i``'s parameters for ``variant``: its grid point's plant values fixed, the other
-    keys drawn as for every variant (each key has its own random stream: common random numbers)."""
+    """Sample ``i``'s parameters for ``variant`` (``spec``: its base scenario's,
+    :meth:`SweepSpec.for_scenario`): its grid point's plant values fixed, the other keys drawn as for
+    every variant (each key has its own random stream: common random numbers)."""
     if not variant.plant:
         return sample_parameters(spec, i, base)
     fixed = {k: Distribution("fixed", (("value", v),), PER_LINK_DEFAULT.get(k, False)) for k, v in variant.plant}

@@ -19,15 +19,23 @@ from riapc.report.tables import json_safe, rows_csv
 __all__ = ["current_rows", "summarize", "write_outputs"]
 
 
-def current_rows(rows: Sequence[Mapping[str, Any]], samples: int, controllers: Sequence[str]) -> list[Mapping[str, Any]]:
-    """The rows of this sweep file's tasks: samples ``0 .. samples - 1`` of ``controllers`` (a database
-    may hold more, from a larger or another-controller run into the same folder)."""
-    keep = set(controllers)
-    return [r for r in rows if r["sample"] < samples and r["controller"] in keep]
+def _counts(samples: int | Mapping[str, int], controllers: Sequence[str]) -> dict[str, int]:
+    return {c: int(samples[c]) if isinstance(samples, Mapping) else int(samples) for c in controllers}
 
 
-def summarize(rows: Sequence[Mapping[str, Any]], samples: int, controllers: Sequence[str]) -> dict[str, Any]:
-    """``sweep_summary.json`` of the tasks ``samples x controllers`` from the result rows.
+def current_rows(rows: Sequence[Mapping[str, Any]], samples: int | Mapping[str, int],
+                 controllers: Sequence[str]) -> list[Mapping[str, Any]]:
+    """The rows of this sweep file's tasks: samples ``0 .. samples - 1`` of ``controllers`` (``samples``
+    an int, or label -> int for a union of grids); a database may hold more, from a larger or
+    another-controller run into the same folder."""
+    n = _counts(samples, controllers)
+    return [r for r in rows if r["controller"] in n and r["sample"] < n[r["controller"]]]
+
+
+def summarize(rows: Sequence[Mapping[str, Any]], samples: int | Mapping[str, int],
+              controllers: Sequence[str]) -> dict[str, Any]:
+    """``sweep_summary.json`` of the tasks ``samples x controllers`` from the result rows (``samples``
+    an int, or label -> int for a union of grids: ``samples`` is then the largest).
 
     Only the rows of those tasks count (:func:`current_rows`); ``tasks_done`` of ``tasks_total``
     have a row, ``complete`` is true when all have; ``database_rows`` counts every row of the
@@ -56,8 +64,9 @@ def summarize(rows: Sequence[Mapping[str, Any]], samples: int, controllers: Sequ
             "runs": len(runs),
             "errors": sum(r["status"] == "error" for r in mine),
         }
-    total = int(samples) * len(controllers)
-    return {"engine": "dask", "samples": int(samples), "tasks_total": total, "tasks_done": len(rows),
+    n = _counts(samples, controllers)
+    total = sum(n.values())
+    return {"engine": "dask", "samples": max(n.values(), default=0) if isinstance(samples, Mapping) else int(samples), "tasks_total": total, "tasks_done": len(rows),
             "tasks_failed": sum(r["status"] == "error" for r in rows), "complete": len(rows) == total,
             "database_rows": everything, "per_controller": per}
 
@@ -68,9 +77,10 @@ def write_outputs(db_path: Path, spec: SweepSpec, cols: Sequence[str], controlle
     database; returns the summary (with ``provenance``: the documents the rows' ``provenance`` ids
     refer to, :func:`riapc.experiments.sweep.store.read_provenance`)."""
     every = read_results(db_path)
-    summary = summarize(every, spec.samples, controllers)
+    samples = {c: spec.samples_of(c) for c in controllers}
+    summary = summarize(every, samples, controllers)
     summary["provenance"] = read_provenance(db_path)
-    rows = current_rows(every, spec.samples, controllers)
+    rows = current_rows(every, samples, controllers)
     write_atomic(out / "results.csv", rows_csv(rows, cols))
     if figures:
         summary["figures"] = [str(p) for p in sweep_figures(rows, controllers, out)]

@@ -31,6 +31,23 @@ labelled ``<controller>+horizon=5+ml_input_factor=100+mass_scale=0.9``; the resu
 ``results.csv``, ``sweep_summary.json`` and the figures are keyed by the label (its ``controller``
 column holds it), so a resumed sweep with more grid values computes only the new ones.
 
+Several base scenarios (issue 19): ``[sweep] scenario = ["a.toml", "b.toml"]`` is the scenario axis,
+the slowest one, each labelled by its file's stem (``iapc+scenario=a+horizon=5``); ``[distributions]``
+holds for all of them and ``[distributions.a]`` sets scenario ``a``'s own keys over it.  Different
+sample counts per setting are a union of grids, ``[[grid]]`` blocks instead of ``[axes]``
+(:mod:`riapc.experiments.sweep.grids`)::
+
+    [[grid]]                         # the base settings on 32 samples
+    samples = 32
+    [[grid]]                         # LMT on samples 0-7 of scenario a
+    samples = 8
+    scenario = ["a"]
+    axes = {interpolation = ["lmt"]}
+
+Sample ``i`` is the same plant and disturbance in every block and at every grid point (common random
+numbers).  The scenarios (texts and distributions) are part of the sweep's identity, the blocks are
+not: adding a block, a grid value or samples resumes the sweep.
+
 Kinds: ``{kind = "uniform", low, high}``, ``{kind = "normal", mean, std}``, ``{kind = "fixed",
 value}``.  ``per_link`` (mass_scale, inertia_scale, length_scale, initial_offset) draws one value
 per joint instead of one shared value; default true for mass_scale, inertia_scale and
@@ -45,86 +62,35 @@ import math
 from pathlib import Path
 from typing import Any, Mapping
 
-import numpy as np
-
-from riapc.control import catalogue, schema
+from riapc.control.settings import ControllerSettings
 from riapc.errors import SweepError
 from riapc.experiments import scenario as scen
-from riapc.experiments.variants import Variant, check_labels, grid, of_controllers
+from riapc.experiments.sweep import grids
+from riapc.experiments.sweep.distributions import KEYS, PER_LINK_DEFAULT, Distribution, distribution, table
+from riapc.experiments.sweep.grids import MAX_SAMPLES, Grid
+from riapc.experiments.variants import LABEL_RE, Variant
 
-__all__ = ["SweepError", "KEYS", "MAX_SAMPLES", "Distribution", "SweepSpec", "load_sweep", "from_dict", "base_scenario",
-           "scenario_from_text"]
+__all__ = ["SweepError", "KEYS", "PER_LINK_DEFAULT", "MAX_SAMPLES", "Distribution", "BaseScenario", "Grid",
+           "SweepSpec", "load_sweep", "from_dict", "base_scenario", "scenario_from_text"]
 
-#: Distribution keys, in the order that fixes their random streams (never reorder; append only).
-KEYS = ("payload_mass", "mass_scale", "inertia_scale", "length_scale", "disturbance_scale",
-        "disturbance_jitter", "initial_offset")
-#: Keys that accept ``per_link`` and their default.
-PER_LINK_DEFAULT = {"mass_scale": True, "inertia_scale": True, "length_scale": False, "initial_offset": True}
-_KINDS = {"uniform": ("low", "high"), "normal": ("mean", "std"), "fixed": ("value",)}
-#: Largest ``samples`` of a sweep file [-].
-MAX_SAMPLES = 100_000
 _SWEEP_KEYS = {"name", "scenario", "controllers", "samples", "seed", "t_start", "t_stop"}
+_distribution = distribution  # the former private name
 
 
 @dataclasses.dataclass(frozen=True)
-class Distribution:
-    """One sampled quantity.
+class BaseScenario:
+    """One base scenario of a sweep's scenario axis (``[sweep] scenario = [...]``)."""
 
-    Attributes
-    ----------
-    kind : {"uniform", "normal", "fixed"}
-    params : tuple of (name, float)
-        ``(("low", a), ("high", b))``, ``(("mean", m), ("std", s))`` or ``(("value", v),)``.
-    per_link : bool
-        Draw one value per joint (else one value shared by every joint).
-    """
-
-    kind: str
-    params: tuple[tuple[str, float], ...]
-    per_link: bool = False
-
-    def draw(self, rng: np.random.Generator, size: int) -> np.ndarray:
-        """``size`` draws, shape ``(size,)`` (a ``fixed`` distribution consumes no randomness)."""
-        p = dict(self.params)
-        if self.kind == "uniform":
-            return rng.uniform(p["low"], p["high"], size)
-        if self.kind == "normal":
-            return rng.normal(p["mean"], p["std"], size)
-        return np.full(size, p["value"])
-
-    def as_dict(self) -> dict[str, Any]:
-        """The TOML form (for hashing and the summary)."""
-        return {"kind": self.kind, **dict(self.params), "per_link": self.per_link}
-
-
-def _distribution(key: str, value: Any, where: str) -> Distribution:
-    w = f"{where} {key}"
-    if not isinstance(value, dict):
-        raise SweepError(f"{w}: expected a table such as {{kind = \"uniform\", low = 0.0, high = 1.0}}, got {value!r}")
-    kind = value.get("kind")
-    if kind not in _KINDS:
-        raise SweepError(f"{w}.kind: expected one of {sorted(_KINDS)}, got {kind!r}")
-    allowed = {"kind", *_KINDS[kind]} | ({"per_link"} if key in PER_LINK_DEFAULT else set())
-    for k in value:
-        if k not in allowed:
-            raise SweepError(f"{w}.{k}: unknown key for kind {kind!r}; expected some of {sorted(allowed)}")
-    params = []
-    for name in _KINDS[kind]:
-        if name not in value:
-            raise SweepError(f"{w}.{name}: required by kind {kind!r}")
-        x = value[name]
-        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-            raise SweepError(f"{w}.{name}: expected a finite number, got {x!r}")
-        params.append((name, float(x)))
-    p = dict(params)
-    if kind == "uniform" and not p["low"] <= p["high"]:
-        raise SweepError(f"{w}.high: must be >= low, got low = {p['low']:g}, high = {p['high']:g}")
-    if kind == "normal" and p["std"] < 0.0:
-        raise SweepError(f"{w}.std: must be >= 0, got {p['std']:g}")
-    per_link = value.get("per_link", PER_LINK_DEFAULT.get(key, False))
-    if not isinstance(per_link, bool):
-        raise SweepError(f"{w}.per_link: expected true or false, got {per_link!r}")
-    return Distribution(kind, tuple(params), per_link)
+    label: str
+    """Its label in the variants' labels (the file's stem, or the shipped name)."""
+    scenario: str
+    """As resolved: a shipped name or a TOML path."""
+    text: str
+    """Its TOML text (sent to the workers, part of the sweep's identity)."""
+    file_label: str
+    """Its file name (for messages)."""
+    distributions: Mapping[str, Distribution]
+    """Its distributions: the common ``[distributions]`` with its own ``[distributions.<label>]`` over them."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -134,7 +100,7 @@ class SweepSpec:
     name: str
     """Short name."""
     scenario: str
-    """The base scenario as resolved: a shipped name or a TOML path."""
+    """The base scenario as resolved: a shipped name or a TOML path (the first of a scenario axis)."""
     scenario_text: str
     """The base scenario's TOML text (sent to the workers, part of the sweep's identity)."""
     scenario_label: str
@@ -142,7 +108,7 @@ class SweepSpec:
     controllers: tuple[str, ...]
     """Controllers (empty: the scenario's)."""
     samples: int
-    """Number of samples [-] (>= 1)."""
+    """Number of samples [-] (>= 1; with ``[[grid]]`` blocks the largest block's)."""
     seed: int
     """Root seed (>= 0)."""
     t_start: float | None
@@ -150,19 +116,29 @@ class SweepSpec:
     t_stop: float | None
     """Span override [s] (None: the scenario's)."""
     distributions: Mapping[str, Distribution]
-    """Key of :data:`KEYS` -> distribution."""
+    """Key of :data:`KEYS` -> distribution (of the first scenario of a scenario axis)."""
     path: Path | None = None
     """Where the sweep was read from."""
     axes: tuple[tuple[str, tuple[Any, ...]], ...] = ()
-    """The grid: ``(key, values)`` per ``[axes]`` entry, a setting or a plant key of :data:`KEYS`."""
+    """The grid: ``(key, values)`` per ``[axes]`` entry, a setting or a plant key of :data:`KEYS`
+    (empty with ``[[grid]]`` blocks: each has its own)."""
     variants: tuple[Variant, ...] = ()
     """What each sample runs: every controller (or base scenario variant) crossed with the grid
     (:func:`riapc.experiments.variants.grid`); rows, summaries and figures are keyed by the label."""
+    scenarios: tuple[BaseScenario, ...] = ()
+    """The scenario axis (``[sweep] scenario = [...]``); empty for one base scenario (the fields above)."""
+    grids: tuple[Grid, ...] = ()
+    """The union of grids: which variants run on how many samples (one block without ``[[grid]]``)."""
 
     @property
     def labels(self) -> tuple[str, ...]:
         """The variant labels (the controllers' names for a sweep without axes)."""
         return tuple(v.label for v in self.variants) or self.controllers
+
+    @property
+    def scenario_labels(self) -> tuple[str, ...]:
+        """The labels of the scenario axis (``("",)``: one base scenario)."""
+        return tuple(s.label for s in self.scenarios) or ("",)
 
     def variant(self, label: str) -> Variant:
         """The variant of ``label``."""
@@ -170,6 +146,35 @@ class SweepSpec:
             if v.label == label:
                 return v
         return Variant(label, label)
+
+    def samples_of(self, label: str) -> int:
+        """How many samples variant ``label`` runs (its grid block's ``samples``)."""
+        for g in self.grids:
+            if label in g.labels:
+                return g.samples
+        return self.samples
+
+    @property
+    def tasks(self) -> tuple[tuple[int, str], ...]:
+        """Every (sample, label) of the sweep, sample by sample."""
+        n = {lab: self.samples_of(lab) for lab in self.labels}
+        return tuple((i, lab) for i in range(max(n.values(), default=0)) for lab in self.labels if i < n[lab])
+
+    def for_scenario(self, label: str) -> SweepSpec:
+        """The sweep of one base scenario of the axis (its text and distributions in the single-scenario
+        fields, its variants only): what :func:`base_scenario` and
+        :func:`riapc.experiments.sweep.sample_parameters` read.  ``""`` (or no axis): this sweep."""
+        if not self.scenarios or label == "":
+            return self
+        for s in self.scenarios:
+            if s.label == label:
+                mine = tuple(v for v in self.variants if v.scenario == label)
+                keep = {v.label for v in mine}
+                return dataclasses.replace(
+                    self, scenario=s.scenario, scenario_text=s.text, scenario_label=s.file_label,
+                    distributions=s.distributions, variants=mine, scenarios=(),
+                    grids=tuple(Grid(g.samples, tuple(x for x in g.labels if x in keep)) for g in self.grids))
+        raise SweepError(f"scenario: unknown label {label!r}; expected one of {list(self.scenario_labels)}")
 
 
 def load_sweep(path: str | Path) -> SweepSpec:
@@ -197,18 +202,37 @@ def _resolve_scenario(value: str, base: Path | None, where: str) -> tuple[str, P
     try:
         return value, scen.resolve(value)
     except ValueError as exc:
-        raise SweepError(f"{where}.scenario: {exc}") from None
+        raise SweepError(f"{where}: {exc}") from None
+
+
+def _scenario_axis(value: Any, path: Path | None, w: str) -> list[tuple[str, str, Path]]:
+    """``[sweep] scenario`` as (label, resolved, path) per base scenario (label "" for a single string)."""
+    if isinstance(value, str):
+        return [("", *_resolve_scenario(value, path, f"{w}.scenario"))]
+    if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
+        raise SweepError(f"{w} scenario: expected a scenario (shipped name or TOML path) or a non-empty list of them, "
+                         f"got {value!r}")
+    out = []
+    for v in value:
+        label = Path(v).stem if v.endswith(".toml") else v
+        if not LABEL_RE.fullmatch(label) or label in KEYS:
+            raise SweepError(f"{w} scenario: label {label!r} of {v!r} must be 1-80 letters, digits or _.+=- and not a "
+                             f"distribution key (it names the variants and [distributions.<label>])")
+        if label in [o[0] for o in out]:
+            raise SweepError(f"{w} scenario: two scenarios are labelled {label!r} (the file's stem); rename one")
+        out.append((label, *_resolve_scenario(v, path, f"{w}.scenario {label}")))
+    return out
 
 
 def from_dict(doc: Mapping[str, Any], label: str = "<sweep>", path: Path | None = None) -> SweepSpec:
     """Build a :class:`SweepSpec` from a parsed TOML document (see the module docstring).
 
-    The base scenario is loaded once here, so that a bad scenario, span or controller name fails
+    The base scenarios are loaded once here, so that a bad scenario, span or controller name fails
     before anything runs.
     """
     for key in doc:
-        if key not in ("sweep", "distributions", "axes"):
-            raise SweepError(f"{label}: unknown table [{key}]; expected [sweep], [distributions] and [axes]")
+        if key not in ("sweep", "distributions", "axes", "grid"):
+            raise SweepError(f"{label}: unknown table [{key}]; expected [sweep], [distributions], [axes] or [[grid]]")
     if "sweep" not in doc or not isinstance(doc["sweep"], dict):
         raise SweepError(f"{label}: missing table [sweep]")
     sw = doc["sweep"]
@@ -220,95 +244,62 @@ def from_dict(doc: Mapping[str, Any], label: str = "<sweep>", path: Path | None 
     if not isinstance(name, str) or not name:
         raise SweepError(f"{w} name: expected a non-empty string, got {name!r}")
     if "scenario" not in sw:
-        raise SweepError(f"{w} scenario: required (a shipped scenario name or a TOML path)")
-    if not isinstance(sw["scenario"], str):
-        raise SweepError(f"{w} scenario: expected a string, got {sw['scenario']!r}")
-    for key in ("samples", "seed"):
-        if key not in sw:
-            raise SweepError(f"{w} {key}: required")
-        v = sw[key]
-        if isinstance(v, bool) or not isinstance(v, int) or v < (1 if key == "samples" else 0):
-            raise SweepError(f"{w} {key}: expected an integer >= {1 if key == 'samples' else 0}, got {v!r}")
-    if sw["samples"] > MAX_SAMPLES:
-        raise SweepError(f"{w} samples: at most {MAX_SAMPLES} per sweep file (every task is held in memory and "
-                         f"on the scheduler), got {sw['samples']}")
+        raise SweepError(f"{w} scenario: required (a shipped scenario name or a TOML path, or a list of them)")
+    if "seed" not in sw:
+        raise SweepError(f"{w} seed: required")
+    if isinstance(sw["seed"], bool) or not isinstance(sw["seed"], int) or sw["seed"] < 0:
+        raise SweepError(f"{w} seed: expected an integer >= 0, got {sw['seed']!r}")
+    if "samples" not in sw and "grid" not in doc:
+        raise SweepError(f"{w} samples: required")
+    samples = grids.samples(sw["samples"], f"{w} samples") if "samples" in sw else None
     span: dict[str, float | None] = {}
     for key in ("t_start", "t_stop"):
         v = sw.get(key)
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)):
             raise SweepError(f"{w} {key}: expected a finite number [s], got {v!r}")
         span[key] = None if v is None else float(v)
-    controllers = sw.get("controllers", [])
-    if not isinstance(controllers, list) or not all(isinstance(c, str) for c in controllers):
-        raise SweepError(f"{w} controllers: expected a list of names, got {controllers!r}")
-    for c in controllers:
-        if c not in catalogue.names():
-            raise SweepError(f"{w} controllers: unknown controller {c!r}; expected some of {list(catalogue.names())}")
-    if len(set(controllers)) != len(controllers):
-        raise SweepError(f"{w} controllers: repeated names in {controllers}")
+    controllers = grids.controllers(sw.get("controllers", []), f"{w} controllers")
 
-    dist_doc = doc.get("distributions", {})
-    if not isinstance(dist_doc, dict):
-        raise SweepError(f"{label}: [distributions] must be a table")
-    dists: dict[str, Distribution] = {}
-    for key, value in dist_doc.items():
-        if key not in KEYS:
-            raise SweepError(f"{label}: [distributions] {key}: unknown key; expected some of {list(KEYS)}")
-        dists[key] = _distribution(key, value, f"{label}: [distributions]")
-
-    scen_name, scen_path = _resolve_scenario(sw["scenario"], path, w)
-    text = scen_path.read_text()
+    found = _scenario_axis(sw["scenario"], path, w)
+    axis = found[0][0] != ""
+    common, own = table(doc.get("distributions", {}), label, [f[0] for f in found] if axis else [])
+    bases_ = tuple(BaseScenario(lab, res, p.read_text(), p.name, {**common, **own.get(lab, {})}) for lab, res, p in found)
+    first = bases_[0]
     spec = SweepSpec(
-        name=name, scenario=scen_name, scenario_text=text, scenario_label=scen_path.name,
-        controllers=tuple(controllers), samples=int(sw["samples"]), seed=int(sw["seed"]),
-        t_start=span["t_start"], t_stop=span["t_stop"], distributions=dists, path=path,
+        name=name, scenario=first.scenario, scenario_text=first.text, scenario_label=first.file_label,
+        controllers=controllers, samples=samples or 1, seed=int(sw["seed"]),
+        t_start=span["t_start"], t_stop=span["t_stop"], distributions=first.distributions, path=path,
+        scenarios=bases_ if axis else (),
     )
-    try:
-        base = base_scenario(spec, f"{label}: ")
-    except SweepError:
-        raise
-    except ValueError as exc:
-        raise SweepError(f"{w} scenario: {exc}") from None
-    bases = of_controllers(spec.controllers) if spec.controllers else (base.variants or of_controllers(base.controllers))
-    axes = _axes(doc.get("axes", {}), base, label)
-    found = grid(bases, axes, KEYS)
-    for v in found:
+    loaded: dict[str, scen.Scenario] = {}
+    for s in spec.scenario_labels:
         try:
-            v.settings(base.controller_settings)
+            loaded[s] = base_scenario(spec.for_scenario(s), f"{label}: ")
+        except SweepError:
+            raise
         except ValueError as exc:
-            raise SweepError(f"{label}: variant {v.label!r}: {exc}") from None
-    check_labels(found, label, SweepError)
-    return dataclasses.replace(spec, controllers=tuple(v.controller for v in bases), axes=axes, variants=found)
-
-
-def _axes(table: Any, base: scen.Scenario, label: str) -> tuple[tuple[str, tuple[Any, ...]], ...]:
-    """The ``[axes]`` table: each key a scalar controller setting (values parsed by the schema) or a
-    plant key of :data:`KEYS` (finite numbers), each value a non-empty list."""
-    if not isinstance(table, dict):
-        raise SweepError(f"{label}: [axes] must be a table such as {{horizon = [5, 10, 20]}}")
-    settings = {s.name: s for s in schema.schema(type(base.controller_settings))}
-    out = []
-    for key, values in table.items():
-        w = f"{label}: [axes] {key}"
-        if not isinstance(values, list) or not values:
-            raise SweepError(f"{w}: expected a non-empty list of values, got {values!r}")
-        if key in KEYS:
-            for x in values:
-                if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-                    raise SweepError(f"{w}: expected finite numbers, got {x!r}")
-            vals = tuple(float(x) for x in values)
-        elif key in settings and settings[key].kind != "vector":
-            try:
-                vals = tuple(settings[key].validate(x) for x in values)
-            except ValueError as exc:
-                raise SweepError(f"{w}: {exc}") from None
-        else:
-            scalars = [n for n, s in settings.items() if s.kind != "vector"]
-            raise SweepError(f"{w}: unknown axis; expected a scalar controller setting {scalars} or a plant key {list(KEYS)}")
-        if len(set(vals)) != len(vals):
-            raise SweepError(f"{w}: repeated values in {values!r}")
-        out.append((key, vals))
-    return tuple(out)
+            raise SweepError(f"{w} scenario{' ' + s if s else ''}: {exc}") from None
+    shape = {s: (b.controller_model.nv, len(b.disturbances)) for s, b in loaded.items()}
+    if len(set(shape.values())) > 1:
+        raise SweepError(f"{w} scenario: the scenarios must have one number of joints and of disturbances (the results "
+                         f"table has one layout), got (joints, disturbances) {shape}")
+    blocks = grids.blocks(doc, label, samples, [s.label for s in spec.scenarios], ControllerSettings)
+    variants: list[Variant] = []
+    made: list[Grid] = []
+    where: dict[str, str] = {}
+    for b in blocks:
+        vs = grids.variants(b, controllers, loaded, axis)
+        for v in vs:
+            if v.label in where:
+                raise SweepError(f"{b['where']}: two variants are labelled {v.label!r} (also in {where[v.label]}); "
+                                 "give the blocks different axes, controllers or scenarios")
+            where[v.label] = b["where"].removeprefix(f"{label}: ")
+        variants += vs
+        made.append(Grid(b["samples"], tuple(v.label for v in vs)))
+    ctrls = tuple(dict.fromkeys(v.controller for v in variants))
+    return dataclasses.replace(spec, controllers=ctrls, samples=max(g.samples for g in made),
+                               axes=blocks[0]["axes"] if "grid" not in doc else (), variants=tuple(variants),
+                               grids=tuple(made))
 
 
 def scenario_from_text(text: str, label: str, t_start: float | None, t_stop: float | None,
@@ -324,5 +315,6 @@ def scenario_from_text(text: str, label: str, t_start: float | None, t_stop: flo
 
 
 def base_scenario(spec: SweepSpec, where: str = "") -> scen.Scenario:
-    """The sweep's base scenario (its span overridden)."""
+    """The sweep's base scenario (its span overridden; the first of a scenario axis: see
+    :meth:`SweepSpec.for_scenario`)."""
     return scenario_from_text(spec.scenario_text, spec.scenario_label, spec.t_start, spec.t_stop, where)

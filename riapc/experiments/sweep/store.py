@@ -88,9 +88,16 @@ def make_row(sample: int, controller: str, params: Mapping[str, Any], res: Mappi
 
 
 def identity(spec: SweepSpec, engine: str) -> str:
-    """What a database's rows depend on (not the number of samples, nor the controllers): a resume key."""
-    doc = {"scenario_text": spec.scenario_text, "t_start": spec.t_start, "t_stop": spec.t_stop, "seed": spec.seed,
-           "distributions": {k: d.as_dict() for k, d in sorted(spec.distributions.items())}, "engine": engine}
+    """What a database's rows depend on (not the number of samples, the controllers, the axes or the grid
+    blocks; for a scenario axis, every scenario's text and distributions): a resume key."""
+    doc: dict[str, Any] = {"t_start": spec.t_start, "t_stop": spec.t_stop, "seed": spec.seed, "engine": engine}
+    if spec.scenarios:  # a scenario axis: every base scenario's text and distributions, by label
+        doc["scenarios"] = {s.label: {"scenario_text": s.text,
+                                      "distributions": {k: d.as_dict() for k, d in sorted(s.distributions.items())}}
+                            for s in spec.scenarios}
+    else:
+        doc.update(scenario_text=spec.scenario_text,
+                   distributions={k: d.as_dict() for k, d in sorted(spec.distributions.items())})
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
 
