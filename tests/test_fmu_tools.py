@@ -131,6 +131,28 @@ def test_the_pages_fmpy_example_runs(native: tuple[Path, Path], tmp_path: Path, 
     assert np.isfinite(float(proc.stdout.split()[-1])), proc.stdout
 
 
+def test_the_pages_paper_column_agrees_with_the_glossary() -> None:
+    """Every FMU variable docs/glossary.md names gets, on its FMU's page, the glossary's symbol and equation numbers."""
+    from riapc.fmi.variables import base_name
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "glossary.md").read_text(encoding="utf-8")
+    checked = 0
+    for row in (line.split("|")[1:-1] for line in text.splitlines() if line.startswith("|") and "FMU" in line):
+        symbol, meaning, code = (c.strip() for c in row[:3])
+        numbers = re.findall(r"\d+(?:\.\d+)?", " ".join(re.findall(r"\((?:eqs?\. )?([\d., ]+)\)", meaning)))
+        names = [base_name(n) for n in re.findall(r"`([^`]+)`", code.split("FMU", 1)[1])]
+        for table in (interfaces.CONTROLLER, interfaces.PLANT):
+            kind = docpage.kind_of(table)
+            for var in table:
+                if not any(var.name == n or (n.endswith("*") and var.name.startswith(n[:-1])) for n in names):
+                    continue
+                ref = docpage.paper_ref(var, kind)
+                assert symbol == "—" or symbol in ref, (var.name, symbol, ref)
+                assert all(x in ref for x in numbers), (var.name, numbers, ref)
+                checked += 1
+    assert checked == 21  # 14 names, tau_max in both FMUs, dist* six variables
+
+
 def test_the_icon_and_the_page_are_deterministic() -> None:
     """Two builds give the same bytes (no time stamp or version in the PNG)."""
     docpage.model_png.cache_clear()

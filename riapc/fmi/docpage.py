@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import functools
 import html
+import importlib.metadata
 import io
 import re
 from typing import Any, Sequence
@@ -66,7 +67,7 @@ PAPER: dict[str, str] = {
     "measure.qd": "θ̇ measured",
     "state.tau_applied": "τ applied: (6) clipped to ±τ_M",
     "state.saturated": "|τ| > τ_M (§6: saturation)",
-    "ee_pos": "end effector (Fig. 2, task space)",
+    "ee_pos": "oMee: the end effector's position (Fig. 2, task space)",
     "state.q": "θ (true)",
     "state.v": "θ̇ (true)",
     "plant.q0": "θ(0)",
@@ -102,7 +103,7 @@ _WHAT = {
 _HOW = {
     True: "No Python inside: the C++ core, compiled for {platforms}; it reads the arm, the settings and the "
           "reference from <code>resources/</code>.",
-    False: "Built with pythonfmu 0.7.0 (platform {platforms}): the <code>riapc</code> package in "
+    False: "Built with pythonfmu {pythonfmu} (platform {platforms}): the <code>riapc</code> package in "
            "<code>resources/</code> runs in the host's Python 3.11, which needs the packages of "
            "<code>resources/requirements.txt</code> (<code>pythonfmu deploy -f {model}.fmu</code>).",
 }
@@ -130,6 +131,14 @@ pre { background-color: #f6f8fa; border-radius: 3px; font-size: 85%; line-height
 table { border-collapse: collapse; border-spacing: 0; }
 th, td { font-size: 0.9em; border: 1px solid #dfe2e5; padding: 6px 13px; text-align: left; vertical-align: top; }
 img.icon { float: right; width: 96px; height: 96px; }"""
+
+
+def _version(distribution: str) -> str:
+    """The installed version of a distribution (read from its metadata: riapc never imports pythonfmu)."""
+    try:
+        return importlib.metadata.version(distribution)
+    except importlib.metadata.PackageNotFoundError:
+        return "(unknown version)"
 
 
 def kind_of(table: Interface, kind: str | None = None) -> str:
@@ -241,7 +250,7 @@ def index_html(table: Interface, n: int, *, native: bool, platforms: Sequence[st
         f"<h1>{esc(model)}</h1>",
         f"<p>{_WHAT[kind]}</p>",
         f"<p>FMI 2.0 Co-Simulation, {'native' if native else 'pythonfmu'} build. "
-        + _HOW[native].format(platforms=esc(plat), model=esc(model)) + "</p>",
+        + _HOW[native].format(platforms=esc(plat), model=esc(model), pythonfmu=esc(_version("pythonfmu"))) + "</p>",
         "<h2>Variables</h2>",
         f"<p>Vectors hold one element per joint (n = {n}) or per axis (x, y, z). Parameters are read at "
         "<code>fmi2ExitInitializationMode</code>; a value outside its range is refused there, naming the "
