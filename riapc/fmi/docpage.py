@@ -110,13 +110,13 @@ _HOW = {
 _EXAMPLE = {
     "controller": """from fmpy import simulate_fmu
 import numpy as np
-# the measured joint state as input: here the plant held at its start pose
-names = ["time"] + [f"q[{{i}}]" for i in range(1, {n1})] + [f"qd[{{i}}]" for i in range(1, {n1})]
+# every input at 0 and 0.1 s: the arm measured at its start pose, at rest
+# (q_ref, qd_ref, qdd_ref are read only with reference_source = 1)
+names = ["time"] + [f"{{b}}[{{i}}]" for b in {bases} for i in range(1, {n1})]
 q0 = {q0}
-rows = [(t, *q0, *[0.0] * {n}) for t in (0.0, 0.1)]
-signals = np.array(rows, dtype=[(name, float) for name in names])
+signals = np.array([(t, *q0, *[0.0] * {zeros}) for t in (0.0, 0.1)], dtype=[(name, float) for name in names])
 res = simulate_fmu("{model}.fmu", stop_time=0.1, step_size=0.001, output_interval=0.001,
-                   input=signals, start_values={{"controller": "riapc"}}, output=["tau[2]", "alpha", "rho"])
+                   input=signals, start_values={{"horizon": 5}}, output=["tau[2]", "alpha", "rho"])
 print(res["tau[2]"][-1])""",
     "plant": """from fmpy import simulate_fmu
 res = simulate_fmu("{model}.fmu", stop_time=0.1, step_size=0.001, output_interval=0.001,
@@ -240,7 +240,8 @@ def index_html(table: Interface, n: int, *, native: bool, platforms: Sequence[st
     esc = html.escape
     plat = ", ".join(platforms)
     q0 = [round(x, 6) for x in interfaces.PLANT["q_start"].start_values(n)]
-    example = _EXAMPLE[kind].format(model=model, n=n, n1=n + 1, q0=q0)
+    bases = tuple(v.name for v in table.select("input") if v.size == interfaces.JOINTS)
+    example = _EXAMPLE[kind].format(model=model, n=n, n1=n + 1, q0=q0, bases=bases, zeros=(len(bases) - 1) * n)
     header = ["Variable", "Causality", "Variability", "Type", "Start", "Unit (display)", "Range", "Description",
               "Paper"]  # fmt: skip
     parts = [
