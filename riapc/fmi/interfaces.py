@@ -153,18 +153,15 @@ CONTROLLER = Interface(
         Var("reference_source", _PAR, _I,
             "0: built-in pick-and-place (riapc.model.trajectory.default_reference); 1: inputs q_ref, qd_ref, qdd_ref",
             "controller.reference", start=0, choices=(0, 1)),
-        Var("horizon", _PAR, _I, "control horizon n_c of the LP (11), >= 1 [samples]", "settings.horizon"),
-        Var("relinearize_every", _PAR, _I, "re-linearise and update the gains every this many steps, >= 1",
-            "settings.relinearize_every"),
-        Var("tau_max", _PAR, _R, "actuator torque bound tau_M used by the LP (> 0)", "settings.tau_max", JOINTS, "N.m"),
-        Var("dq_max", _PAR, _R, "bound on |q - q_N| in the LP (11) (> 0)", "settings.dq_max", JOINTS, "rad", "deg"),
-        Var("epsilon", _PAR, _R, "boundary-layer width of the robust term (12), > 0 [units of z]", "settings.epsilon"),
-        Var("gamma", _PAR, _R, "learning rate of the rho adaptation (13), >= 0", "settings.gamma"),
-        Var("rho_start", _PAR, _R, "initial uncertainty bound rho_0 (>= 0)", "settings.rho_start", unit="N.m"),
-        Var("ml_state_factor", _PAR, _R, "V' = ml_state_factor V for the mean-level gain, > 0 [-]",
-            "settings.ml_state_factor"),
-        Var("ml_input_factor", _PAR, _R, "W' = ml_input_factor W for the mean-level gain, > 0 [-]",
-            "settings.ml_input_factor"),
+        Var("horizon", _PAR, _I, "", "settings.horizon"),
+        Var("relinearize_every", _PAR, _I, "", "settings.relinearize_every"),
+        Var("tau_max", _PAR, _R, "", "settings.tau_max", JOINTS),
+        Var("dq_max", _PAR, _R, "", "settings.dq_max", JOINTS, display_unit="deg"),
+        Var("epsilon", _PAR, _R, "", "settings.epsilon"),
+        Var("gamma", _PAR, _R, "", "settings.gamma"),
+        Var("rho_start", _PAR, _R, "", "settings.rho_start"),
+        Var("ml_state_factor", _PAR, _R, "", "settings.ml_state_factor"),
+        Var("ml_input_factor", _PAR, _R, "", "settings.ml_input_factor"),
         Var("sample_time", _PAR, _R, "control period h; every communication step must equal it", "settings.sample_time",
             unit="s", low=SAMPLE_TIME_RANGE[0], high=SAMPLE_TIME_RANGE[1]),
         Var("rho_sensitivity", _PAR, _S, "sensitivity in the rho update: per_second (printed eq. 15) or discrete",
@@ -172,13 +169,14 @@ CONTROLLER = Interface(
         Var("robust_surface", _PAR, _S, "sliding surface: paper (z = D^T Q xi) or riccati (z = D^T P_LQ xi)",
             "settings.robust_surface"),
         Var("discretization", _PAR, _S, "discretisation of the linearised model: euler or zoh", "settings.discretization"),
-        Var("lookahead", _PAR, _B, "use tau_N at future samples in the LP (built-in reference only)", "settings.lookahead"),
+        Var("lookahead", _PAR, _B, "", "settings.lookahead"),
         Var("interpolation", _PAR, _S, "IAPC/RIAPC interpolation: lm (LQ + ML, the paper's LP), lt (LQ + tail), lmt (LQ + ML + tail, exact LP), lmt_qp (the cost QP); not lm: the numpy core (the native FMU implements lm only)", "settings.interpolation", start="lm", choices=("lm", "lt", "lmt", "lmt_qp")),
     ),
     direct_feedthrough=False,
 )  # fmt: skip
-#: The ``settings.<field>`` rows take what they leave out from the settings schema (riapc.control.schema);
-#: a schema field marked ``fmu`` and missing here is appended.
+#: The ``settings.<field>`` rows take what they leave out from the settings schema (riapc.control.schema):
+#: an empty description is the schema's summary, no unit or range the schema's (its FMI units only); a
+#: row says only what is particular to the FMU.  A schema field marked ``fmu`` and missing here is appended.
 CONTROLLER = settings_variables(CONTROLLER)
 
 PLANT = Interface(
