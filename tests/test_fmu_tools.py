@@ -160,8 +160,9 @@ def test_the_icon_and_the_page_are_deterministic() -> None:
     docpage.model_png.cache_clear()
     assert docpage.documentation_files(interfaces.PLANT, 6, native=True) == a
     assert docpage.model_png("controller") != docpage.model_png("plant")
+    assert docpage.kind_of(interfaces.CONTROLLER.with_model_name("Other")) == "controller"  # by its torque output
     with pytest.raises(FmuBuildError, match="not a riapc FMU table"):
-        docpage.documentation_files(interfaces.PLANT.with_model_name("Other"), 6, native=True)
+        docpage.documentation_files(interfaces.Interface("Other", (interfaces.PLANT["q"],)), 6, native=True)
 
 
 # ------------------------------------------------------------------ what the pythonfmu FMUs ship

@@ -23,7 +23,7 @@ import io
 import re
 from typing import Any, Sequence
 
-from riapc.errors import FmuBuildError
+from riapc.errors import FmuBuildError, FmuError
 from riapc.fmi import interfaces
 from riapc.fmi.interfaces import Interface, Var
 
@@ -142,10 +142,15 @@ def _version(distribution: str) -> str:
 
 
 def kind_of(table: Interface, kind: str | None = None) -> str:
-    """``"controller"`` or ``"plant"`` (by the table's model name unless ``kind`` is given)."""
+    """``"controller"`` or ``"plant"``: ``kind`` if given, else by the model name, else by the table's torque
+    (an output ``step.tau``: a controller; an input: a plant), so a renamed or extended copy of a table works."""
     k = kind if kind is not None else KINDS.get(table.model_name)
+    if k is None:
+        roles = {v.causality for v in table if v.feeds == "step.tau"}
+        k = "controller" if roles == {"output"} else "plant" if roles == {"input"} else None
     if k not in ("controller", "plant"):
-        raise FmuBuildError(f"{table.model_name}: not a riapc FMU table (known: {sorted(KINDS)}; or pass kind=)")
+        raise FmuBuildError(f"{table.model_name}: not a riapc FMU table (known: {sorted(KINDS)}, or a table with "
+                            "the torque step.tau as its output or input; or pass kind=)")
     return k
 
 
@@ -239,7 +244,10 @@ def index_html(table: Interface, n: int, *, native: bool, platforms: Sequence[st
     model = table.model_name
     esc = html.escape
     plat = ", ".join(platforms)
-    q0 = [round(x, 6) for x in interfaces.PLANT["q_start"].start_values(n)]
+    try:  # the example's joint state: the plant's start pose (zeros for an arm of other joints than the table's default)
+        q0 = [round(x, 6) for x in (table if "q_start" in table else interfaces.PLANT)["q_start"].start_values(n)]
+    except FmuError:
+        q0 = [0.0] * n
     bases = tuple(v.name for v in table.select("input") if v.size == interfaces.JOINTS)
     example = _EXAMPLE[kind].format(model=model, n=n, n1=n + 1, q0=q0, bases=bases, zeros=(len(bases) - 1) * n)
     header = ["Variable", "Causality", "Variability", "Type", "Start", "Unit (display)", "Range", "Description",
