@@ -70,7 +70,7 @@ class RIAPCController(slave.TableSlave, Fmi2Slave):
         """A controller for the parameters ``p`` (raises SettingsError naming the field)."""
         feeds = self._feeds(p, "settings")  # core = "auto": native where it implements the settings, else numpy
         settings = ControllerSettings().replace(**feeds)
-        reference = _reference(settings.sample_time) if self._feed(p, "controller.reference") == 0 else None
+        reference = _reference(settings.sample_time) if self._feed(p, "controller.reference") == interfaces.BUILTIN_REFERENCE else None
         return make_controller(self._feed(p, "controller.name"), robots.shared("puma560"), reference, settings)
 
     def _on_exit_init(self) -> str | None:

@@ -83,7 +83,7 @@ def test_a_dummy_entry_builds_and_plots(dummy: catalogue.ControllerEntry) -> Non
 
 
 def test_a_dummy_entry_reaches_the_fmu_parameter() -> None:
-    """The controller FMU's ``controller`` choices are the catalogue's (read when interfaces is imported)."""
+    """The controller FMU's ``controller`` items are the catalogue's (read when interfaces is imported)."""
     code = textwrap.dedent(f"""
         import dataclasses
         from riapc.control import catalogue
@@ -91,10 +91,11 @@ def test_a_dummy_entry_reaches_the_fmu_parameter() -> None:
         catalogue.CATALOGUE["no_fmu"] = dataclasses.replace(catalogue.get("lq"), name="no_fmu", fmu=False)
         from riapc.fmi import interfaces, parameters
         from riapc.control.settings import ControllerSettings
-        var = interfaces.CONTROLLER["controller"]
-        assert "dummy_lq" in var.choices and "no_fmu" not in var.choices, var.choices
-        assert var.check("dummy_lq", "controller") is None
-        assert "dummy_lq" in var.check("pid", "controller")
+        var = interfaces.CONTROLLER["controller"]  # an enumeration of the catalogue's FMU entries
+        names = [i.name for i in var.items]
+        assert "dummy_lq" in names and "no_fmu" not in names, names
+        assert var.check(var.item_value("dummy_lq"), "controller") is None
+        assert "dummy_lq (5)" in var.check(0, "controller")
         assert parameters.controller_parameters(ControllerSettings(), "dummy_lq")["controller"] == "dummy_lq"
         print("ok")
     """)

@@ -8,6 +8,7 @@ from xml.etree import ElementTree as ET
 import numpy as np
 import pytest
 
+from riapc.control import catalogue
 from riapc.model import trajectory
 from riapc.fmi.cosim import CosimParameterError, FmuInstance, StepDiscarded
 
@@ -37,8 +38,14 @@ def test_model_description_contents(controller_fmu):
             assert svs[n].get("causality") == causality and svs[n].find("Real").get("unit") == unit, n
     assert svs["rho"].find("Real").get("unit") == "N.m" and svs["alpha"].get("causality") == "output"
     assert svs["feasible"].find("Boolean") is not None and svs["feasible"].get("causality") == "output"
-    assert svs["controller"].find("String").get("start") == "riapc" and svs["controller"].get("variability") == "fixed"
-    assert svs["horizon"].find("Integer") is not None and svs["reference_source"].find("Integer").get("start") == "0"
+    ctrl_enum = svs["controller"].find("Enumeration")  # item riapc, of the catalogue's FMU entries numbered from 1
+    assert ctrl_enum.get("start") == str(1 + catalogue.fmu_names().index("riapc")) and svs["controller"].get("variability") == "fixed"
+    items = root.find(f"TypeDefinitions/SimpleType[@name='{ctrl_enum.get('declaredType')}']/Enumeration")
+    assert [(i.get("name"), i.get("value")) for i in items] == [(n, str(k + 1)) for k, n in enumerate(catalogue.fmu_names())]
+    assert svs["horizon"].find("Integer") is not None and svs["reference_source"].find("Enumeration").get("start") == "0"
+    # every input starts where the reference starts (issue 20): q, qd at its first sample
+    for base, series in (("q", trajectory.default_reference().q[0]), ("qd", trajectory.default_reference().qd[0])):
+        assert [float(svs[n].find("Real").get("start")) for n in _names(base)] == list(series), base
     outputs = root.find("ModelStructure/Outputs")
     assert len(outputs) == N + 3 and all(u.get("dependencies") == "" for u in outputs)  # computed in doStep
     de = root.find("DefaultExperiment")
@@ -92,11 +99,11 @@ def test_slave_class_directly_and_state_round_trip():
 @pytest.mark.parametrize(
     "setter, vr_name, value, needle",
     [
-        ("set_string", "controller", "pid", "controller"),
+        ("set_integer", "controller", 0, "controller = 0: expected one of lq (1)"),
         ("set_integer", "horizon", 0, "horizon"),
         ("set_real", "tau_max[3]", 0.0, "tau_max[3]"),
         ("set_real", "epsilon", -1.0, "epsilon"),
-        ("set_string", "rho_sensitivity", "hourly", "rho_sensitivity"),
+        ("set_integer", "rho_sensitivity", 3, "rho_sensitivity = 3: expected one of per_second (1), discrete (2)"),
         ("set_integer", "reference_source", 7, "reference_source"),
     ],
 )

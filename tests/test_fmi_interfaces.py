@@ -60,8 +60,11 @@ def test_tables_are_complete_and_consistent():
         field = v.feeds.split(".", 1)[1]
         assert field in fields
         expected = getattr(ControllerSettings(), field)
+        if v.items is not None:  # an enumeration: the default's item
+            expected = v.item_value(expected)
         assert v.start_values(6) == (list(expected) if isinstance(expected, tuple) else [expected])
-    assert set(interfaces.FMU_CONTROLLERS) < set(catalogue.names()) and CONTROLLER["controller"].choices == interfaces.FMU_CONTROLLERS
+    assert set(interfaces.FMU_CONTROLLERS) < set(catalogue.names())
+    assert [i.name for i in CONTROLLER["controller"].items] == list(interfaces.FMU_CONTROLLERS)
     # vectors expand with the number of joints, fixed-size ones do not
     assert CONTROLLER["tau_max"].names(9)[-1] == "tau_max[9]" and PLANT["ee_pos"].names(9) == ["ee_pos[1]", "ee_pos[2]", "ee_pos[3]"]
     assert len(CONTROLLER.scalars(7)) == len(CONTROLLER.scalars(6)) + sum(v.size == interfaces.JOINTS for v in CONTROLLER)
@@ -75,7 +78,10 @@ def test_table_rejects_mistakes():
     with pytest.raises(FmuError, match="twice"):
         CONTROLLER.with_variable(Var("q", "input", "Real", "d", "f"))
     assert Var("x", "parameter", "Real", "d", "f", low=0.0, low_open=True).check(0.0, "x") == "parameter x = 0.0 must be > 0"
-    assert "expected one of" in CONTROLLER["controller"].check("pid", "controller")
+    assert "is not an Integer" in CONTROLLER["controller"].check("pid", "controller")  # an enumeration: by value
+    assert "expected one of lq (1)" in CONTROLLER["controller"].check(7, "controller")
+    with pytest.raises(FmuError, match="enumeration"):
+        Var("x", "parameter", "String", "d", "f", items=interfaces.CONTROLLER_ITEMS)
 
 
 # ---------------------------------------------------------------------------------------- description

@@ -14,7 +14,7 @@ from typing import Any, Callable
 import numpy as np
 import pytest
 
-from riapc.fmi import slave
+from riapc.fmi import interfaces, slave
 from riapc.fmi.cosim import CoSimulation, FmiCallError, FmuInstance
 from riapc.model import trajectory
 
@@ -111,10 +111,11 @@ CONTROLLER_CASES: list[tuple[str, Callable[[dict, dict, dict], Any], str]] = [
     ("Real as string", lambda d, p, lq: _set(d, ("values", "epsilon"), "1.0"), "epsilon"),
     ("Boolean as int", lambda d, p, lq: _set(d, ("values", "lookahead"), 1), "lookahead"),
     ("invalid parameter", lambda d, p, lq: _set(d, ("values", "horizon"), 0), "horizon"),
-    ("unknown controller", lambda d, p, lq: _set(d, ("values", "controller"), "pid"), "controller"),
+    ("unknown controller", lambda d, p, lq: _set(d, ("values", "controller"), 99), "controller"),
     ("state null, initialised", lambda d, p, lq: _set(d, ("controller_state",), None), "controller_state"),
     ("state of another kind", lambda d, p, lq: _set(d, ("controller_state",), lq["controller_state"]), "shape"),
-    ("another kind's whole blob with this kind", lambda d, p, lq: _set(lq, ("values", "controller"), "riapc"), "shape"),
+    ("another kind's whole blob with this kind", lambda d, p, lq: _set(lq, ("values", "controller"), interfaces.CONTROLLER["controller"].item_value("riapc")),
+     "shape"),
     ("unknown state field", lambda d, p, lq: _set(d, ("controller_state", "extra"), 1), "extra"),
     ("missing state field", lambda d, p, lq: _drop(d, ("controller_state", "rho")), "rho"),
     ("NaN in A", lambda d, p, lq: _set(d, ("controller_state", "A", "__ndarray__", 3), float("nan")), "controller_state.A"),
@@ -159,7 +160,7 @@ PLANT_CASES: list[tuple[str, Callable[[dict, dict], Any], str]] = [
     ("unknown plant field", lambda d, c: _set(d, ("plant", "a"), 0.0), "unknown ['a']"),
     ("t as string", lambda d, c: _set(d, ("plant", "t"), "0"), "plant.t"),
     ("impossible parameter", lambda d, c: _set(d, ("values", "tau_max[2]"), -1.0), "tau_max[2]"),
-    ("unknown kind", lambda d, c: _set(d, ("values", "dist_kind"), "earthquake"), "dist_kind"),
+    ("unknown kind", lambda d, c: _set(d, ("values", "dist_kind"), 99), "dist_kind"),
     ("plant null, initialised", lambda d, c: _set(d, ("plant",), None), "plant"),
 ]
 

@@ -70,6 +70,8 @@ call = st.one_of(
     st.tuples(st.just("set_integer"), st.lists(st.integers(0, 10**9), min_size=1, max_size=2), st.lists(ints, min_size=1, max_size=2)),
     st.tuples(st.just("set_boolean"), st.lists(st.integers(0, 10**9), min_size=1, max_size=2), st.lists(st.booleans(), min_size=1, max_size=2)),
     st.tuples(st.just("set_string"), st.lists(st.integers(0, 10**9), min_size=1, max_size=2), st.lists(texts, min_size=1, max_size=2)),
+    # an Enumeration parameter (controller, interpolation, dist_kind, ...): an item's value, one just past them, or any Integer
+    st.tuples(st.just("set_enum"), st.integers(0, 10**9), st.one_of(st.integers(-1, 6), ints)),
     st.tuples(st.just("get"), st.sampled_from(["Real", "Integer", "Boolean", "String"]), st.lists(st.integers(0, 10**9), min_size=1, max_size=5)),
     st.tuples(st.just("do_step"), st.one_of(st.just(None), floats), st.one_of(st.just(H), st.just(H), floats)),
     st.tuples(st.just("steps"), st.integers(1, 5)),
@@ -237,11 +239,14 @@ def _run_call(t: Target, c: tuple, pool: list[bytes], clock: list[float]) -> Non
     def vr(x: int) -> int:  # mostly valid references, sometimes unknown ones
         return x % nvars if x % 7 else (nvars + x % 50 if x % 2 else 2**32 - 1)
 
-    if kind.startswith("set_") and kind != "set_state":
+    if kind.startswith("set_") and kind not in ("set_state", "set_enum"):
         vrs, values = [vr(x) for x in c[1]], list(c[2])[: len(c[1])]
         vrs = vrs[: len(values)]
         fn = {"set_real": f.setReal, "set_integer": f.setInteger, "set_boolean": f.setBoolean, "set_string": f.setString}[kind]
         inst._call("fmi2" + kind.title().replace("_", ""), fn, vrs, values)
+    elif kind == "set_enum":
+        enums = [v.value_reference for v in inst.md.variables if v.type == "Enumeration"]
+        inst._call("fmi2SetInteger", f.setInteger, [enums[c[1] % len(enums)]], [c[2]])
     elif kind == "get":
         fn = {"Real": f.getReal, "Integer": f.getInteger, "Boolean": f.getBoolean, "String": f.getString}[c[1]]
         inst._call("fmi2Get" + c[1], fn, [vr(x) for x in c[2]])

@@ -64,8 +64,8 @@ def test_fmutool_check(native: tuple[Path, Path]) -> None:
 def test_same_variables_as_pythonfmu(native: tuple[Path, Path], controller_fmu: Path, plant_fmu: Path) -> None:
     """Names, value references, causality, variability, types, units, descriptions and starts: equal.
 
-    A Real start is the table's value to the bit in the native FMU; pythonfmu writes 16 significant
-    digits (1.396263401595464 for 1.3962634015954636), so those agree to 1e-15 relative.
+    A Real start is the table's value to the bit in both kinds (the build rewrites pythonfmu's 16
+    significant digits, 1.396263401595464 for 1.3962634015954636, from the table by ``repr``).
     """
     for nat, py, table in zip(native, (controller_fmu, plant_fmu), (interfaces.CONTROLLER, interfaces.PLANT)):
         a, b = description.read(nat), description.read(py)
@@ -76,8 +76,7 @@ def test_same_variables_as_pythonfmu(native: tuple[Path, Path], controller_fmu: 
             assert (x.value_reference, x.causality, x.variability, x.type, x.unit, x.description) == (
                 y.value_reference, y.causality, y.variability, y.type, y.unit, y.description), x.name  # fmt: skip
             if x.type == "Real" and y.start is not None:
-                assert float(x.start) == exact[x.name], x.name
-                assert float(x.start) == pytest.approx(float(y.start), rel=1e-15, abs=1e-300), x.name
+                assert float(x.start) == exact[x.name] == float(y.start), x.name
             elif x.type == "Boolean" and y.start is not None:
                 assert x.start.lower() == y.start.lower(), x.name
             else:

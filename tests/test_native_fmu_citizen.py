@@ -166,15 +166,15 @@ def test_bad_parameters_error_by_name_then_fixable(native: tuple[Path, Path]) ->
     cases = [
         ("c", {"tau_max": [75.0, -1.0, 11.0, 8.0, 8.0, 8.0]}, "tau_max[2]"),
         ("c", {"horizon": 0}, "horizon"),
-        ("c", {"controller": "pid"}, "controller"),
+        ("c", {"controller": 0}, "controller = 0: expected one of lq (1)"),  # an Integer past the items
         ("c", {"epsilon": float("nan")}, "epsilon"),
         ("c", {"sample_time": 0.002}, "sample_time"),
-        ("c", {"discretization": "rk4"}, "discretization"),
+        ("c", {"discretization": 3}, "discretization = 3: expected one of euler (1), zoh (2)"),
         ("c", {"interpolation": "lmt"}, "interpolation"),  # the numpy core's (the native core implements lm only)
         ("p", {"mass_scale": 1e6}, "mass_scale"),
         ("p", {"payload_mass": -1.0}, "payload_mass"),
         ("p", {"substeps": 10**6}, "substeps"),
-        ("p", {"dist_kind": "earthquake"}, "dist_kind"),
+        ("p", {"dist_kind": 9}, "dist_kind = 9: expected one of position_jump (1)"),
         ("p", {"q_start": [0, float("inf"), 0, 0, 0, 0]}, "q_start[2]"),
     ]
     for which, params, name in cases:

@@ -30,7 +30,7 @@ from fmpy import extract
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
-from riapc.errors import CosimParameterError
+from riapc.errors import CosimParameterError, FmuError
 from riapc.fmi import description
 from riapc.fmi.call_support import (_LOG_SINKS, _SINK_LOCK, STATUS_LABELS, CosimError, FmiCallError, Messages,
                                     StepDiscarded, _callbacks)
@@ -202,6 +202,8 @@ class FmuInstance:
     def set(self, name: str, value: Any) -> None:
         """Set a variable (or a whole vector by base name) with the type from the model description.
 
+        An Enumeration takes its item name (``"riapc"``) or its value (``4``).
+
         Raises
         ------
         CosimParameterError
@@ -220,6 +222,11 @@ class FmuInstance:
                 if var.type == "Real":
                     self._call("fmi2SetReal", self.fmu.setReal, vr, [float(v)])
                 elif var.type in ("Integer", "Enumeration"):
+                    if var.type == "Enumeration" and isinstance(v, str):  # by item name (model description)
+                        try:
+                            v = var.item_value(v)
+                        except FmuError as exc:
+                            raise CosimParameterError(str(exc)) from None
                     if isinstance(v, bool) or float(v) != int(v):
                         raise TypeError("not an integer")
                     self._call("fmi2SetInteger", self.fmu.setInteger, vr, [int(v)])
@@ -237,7 +244,8 @@ class FmuInstance:
                 raise CosimParameterError(f"{n}: {v!r} is not a valid {var.type} value ({exc})") from None
 
     def get(self, name: str) -> Any:
-        """A variable's value (a scalar) or, for a vector base name, an ndarray."""
+        """A variable's value (a scalar) or, for a vector base name, an ndarray; an Enumeration's item name
+        (its value when it is none of the items)."""
         names = self.names(name)
         out = []
         for n in names:
@@ -246,7 +254,8 @@ class FmuInstance:
             if var.type == "Real":
                 out.append(self._call("fmi2GetReal", self.fmu.getReal, vr)[0])
             elif var.type in ("Integer", "Enumeration"):
-                out.append(self._call("fmi2GetInteger", self.fmu.getInteger, vr)[0])
+                x = self._call("fmi2GetInteger", self.fmu.getInteger, vr)[0]
+                out.append(next((item for item, value in var.items or () if value == x), x))  # an item by its name
             elif var.type == "Boolean":
                 out.append(bool(self._call("fmi2GetBoolean", self.fmu.getBoolean, vr)[0]))
             else:

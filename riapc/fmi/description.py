@@ -33,6 +33,22 @@ class ScalarVariable:
     unit: str | None
     index: int
     """1-based position in ``ModelVariables`` (what ``ModelStructure`` refers to)."""
+    items: tuple[tuple[str, int], ...] | None = None
+    """An Enumeration's ``(item name, value)`` pairs from its ``declaredType`` (None otherwise)."""
+
+    def item_value(self, name: str) -> int:
+        """The value of the enumeration item ``name``.
+
+        Raises
+        ------
+        FmuError
+            Not an enumeration, or no such item (the message lists the items).
+        """
+        for item, value in self.items or ():
+            if item == name:
+                return value
+        known = ", ".join(f"{a} ({b})" for a, b in self.items or ()) or "none: not an Enumeration"
+        raise FmuError(f"{self.name}: {name!r} is not one of its items ({known})")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,10 +117,25 @@ def read_xml(fmu: str | Path) -> bytes:
         raise FmuError(f"fmu: {fmu} is not a readable FMU ({exc})") from exc
 
 
+def _enumerations(root: ET.Element) -> dict[str, tuple[tuple[str, int], ...]]:
+    """``{SimpleType name: ((item name, value), ...)}`` of the Enumeration types in ``TypeDefinitions``."""
+    out = {}
+    for st in root.findall("TypeDefinitions/SimpleType"):
+        en = st.find("Enumeration")
+        if en is None:
+            continue
+        try:
+            out[st.get("name", "")] = tuple((it.get("name", ""), int(it.get("value", ""))) for it in en.findall("Item"))
+        except ValueError:
+            raise FmuError(f"xml: enumeration {st.get('name')!r} has an item without an integer value") from None
+    return out
+
+
 def _variables(root: ET.Element) -> tuple[ScalarVariable, ...]:
     mv = root.find("ModelVariables")
     if mv is None:
         raise FmuError("xml: no ModelVariables element")
+    enums = _enumerations(root)
     out = []
     for index, sv in enumerate(mv.findall("ScalarVariable"), start=1):
         typed = next(iter(sv), None)
@@ -117,6 +148,7 @@ def _variables(root: ET.Element) -> tuple[ScalarVariable, ...]:
             variability=sv.get("variability", "continuous"), type=typed.tag if typed is not None else "Real",
             description=sv.get("description", ""), start=None if typed is None else typed.get("start"),
             unit=None if typed is None else typed.get("unit"), index=index,
+            items=enums.get(typed.get("declaredType", "")) if typed is not None and typed.tag == "Enumeration" else None,
         ))  # fmt: skip
     return tuple(out)
 

@@ -271,7 +271,10 @@ def complete_from_interface(xml: bytes, interface: Interface | None = None) -> b
     """Complete a pythonfmu modelDescription.xml from the FMU's interface table.
 
     Units, display units, descriptions and variability come from the table (by base name); the
-    ``ModelStructure`` from the causalities and the table's ``direct_feedthrough``.
+    ``ModelStructure`` from the causalities and the table's ``direct_feedthrough``; a variable with
+    :attr:`~riapc.fmi.variables.Var.items` becomes an ``<Enumeration declaredType=...>`` of a
+    ``TypeDefinitions/SimpleType`` listing them (pythonfmu 0.7.0 has no Enumeration variable: the
+    adapter registers an Integer, read and set with ``fmi2GetInteger`` / ``fmi2SetInteger`` alike).
 
     Parameters
     ----------
@@ -297,24 +300,56 @@ def complete_from_interface(xml: bytes, interface: Interface | None = None) -> b
     built = {v.name: v for v in md.variables}
     missing, extra = sorted(set(expected) - set(built)), sorted(set(built) - set(expected))
     wrong = sorted(name for name, (var, _) in expected.items()
-                   if name in built and (built[name].causality, built[name].type) != (var.causality, var.type))
+                   if name in built and (built[name].causality != var.causality or built[name].type not in _fmi_types(var)))
     if missing or extra or wrong:
         raise FmuBuildError(f"{table.model_name}: the built FMU differs from its interface table: missing {missing[:6]}, "
                             f"extra {extra[:6]}, wrong causality/type {wrong[:6]}")  # fmt: skip
     mv = root.find("ModelVariables")
+    enums: dict[str, interfaces.Var] = {}
     for sv in mv.findall("ScalarVariable"):  # type: ignore[union-attr]
         var, i = expected[sv.get("name", "")]
         sv.set("description", var.element_description(i))
         if var.fmi_variability is not None:
             sv.set("variability", var.fmi_variability)
         typed = next(iter(sv), None)
+        if typed is not None and sv.get("causality") in ("input", "parameter"):  # the table's start, to the bit
+            typed.set("start", _start_text(var.type, var.start_values(n)[0 if i is None else i]))  # pythonfmu: %.16g
+        if typed is not None and var.items is not None:  # pythonfmu has no Enumeration: its Integer becomes one
+            typed.tag = "Enumeration"
+            typed.set("declaredType", var.declared_type)  # type: ignore[arg-type]
+            enums[var.declared_type] = var  # type: ignore[index]
         if typed is not None and typed.tag in ("Real", "Integer"):
             for attr, x in zip(("min", "max"), _min_max(var)):
                 if x is not None:
                     typed.set(attr, repr(float(x)) if typed.tag == "Real" else str(int(x)))
+    for old in root.findall("TypeDefinitions"):
+        root.remove(old)
+    if enums:
+        td = ET.SubElement(root, "TypeDefinitions")
+        for name, var in enums.items():
+            en = ET.SubElement(ET.SubElement(td, "SimpleType", name=name, description=var.description), "Enumeration")
+            for item in var.items or ():
+                attrib = {"name": item.name, "value": str(item.value)}
+                if item.description:
+                    attrib["description"] = item.description
+                ET.SubElement(en, "Item", attrib)
     units = {v.name: v.unit for v in table if v.unit is not None}
     display = {v.name: v.display_unit for v in table if v.display_unit is not None}
     return complete_model_description(ET.tostring(root), units, display, table.direct_feedthrough)
+
+
+def _start_text(type_: str, value: object) -> str:
+    """A start value as modelDescription.xml writes it (a Real by ``repr``: it reads back to the same double)."""
+    if type_ == "Real":
+        return repr(float(value))  # type: ignore[arg-type]
+    if type_ == "Boolean":
+        return "true" if value else "false"
+    return str(int(value)) if type_ == "Integer" else str(value)  # type: ignore[call-overload]
+
+
+def _fmi_types(var: interfaces.Var) -> tuple[str, ...]:
+    """The model-description types a built FMU may give ``var`` (an enumeration: Integer before completion)."""
+    return (var.type, "Enumeration") if var.items is not None else (var.type,)
 
 
 def build(script: Path, out_dir: Path, extra_files: Iterable[Path] = (), interface: Interface | None = None) -> Path:

@@ -40,7 +40,7 @@ import numpy as np
 from riapc.control import catalogue
 from riapc.control.settings import ControllerSettings
 from riapc.errors import FmuError
-from riapc.fmi.variables import JOINTS, TYPES, Interface, Var, base_name, settings_variables
+from riapc.fmi.variables import JOINTS, TYPES, Interface, Item, Var, base_name, enumeration, settings_variables
 from riapc.model import robots
 from riapc.model.plant import DISTURBANCE_KINDS, MAX_SUBSTEPS
 from riapc.sim.simulate import TAU_ABSURD_NM
@@ -54,6 +54,11 @@ __all__ = [
     "PLANT",
     "INTERFACES",
     "FMU_CONTROLLERS",
+    "CONTROLLER_ITEMS",
+    "REFERENCE_ITEMS",
+    "BUILTIN_REFERENCE",
+    "DIST_KIND_ITEMS",
+    "Item",
     "IGNORED_SETTINGS",
     "CONNECTIONS",
     "by_model_name",
@@ -88,6 +93,15 @@ TAU_APPLIED_MAX = 2.0 * TAU_SCALE  # [N m]
 #: Controller names the controller FMU accepts: the catalogue's entries with ``fmu`` (read when this
 #: module is imported; ``qp_mpc`` needs a QP solver the FMU does not bundle).
 FMU_CONTROLLERS = catalogue.fmu_names()
+#: The items of the ``controller`` enumeration: the catalogue's FMU entries, numbered from 1.
+CONTROLLER_ITEMS = enumeration(FMU_CONTROLLERS, [catalogue.get(n).description for n in FMU_CONTROLLERS])
+#: The item of ``reference_source`` for the built-in reference.
+BUILTIN_REFERENCE = "builtin"
+#: The items of ``reference_source`` (values 0 and 1, as before it was an enumeration).
+REFERENCE_ITEMS = (Item(BUILTIN_REFERENCE, 0, "the built-in pick-and-place (riapc.model.trajectory.default_reference)"),
+                   Item("inputs", 1, "the inputs q_ref, qd_ref, qdd_ref"))  # fmt: skip
+#: The items of the plant's ``dist_kind``: riapc.model.plant.DISTURBANCE_KINDS, numbered from 1.
+DIST_KIND_ITEMS = enumeration(DISTURBANCE_KINDS)
 #: ControllerSettings fields that are not FMU parameters and do not matter to :data:`FMU_CONTROLLERS`.
 IGNORED_SETTINGS = ("qp_solver",)
 
@@ -98,15 +112,34 @@ _FALLBACK_DIST_TIMES = (4.8, 16.0)
 
 
 @functools.lru_cache(maxsize=1)
-def _reference_start() -> tuple[tuple[float, ...], tuple[float, ...], float]:
-    """``(q0, qd0, duration)`` of the built-in pick-and-place (fallbacks if it cannot be computed)."""
+def _reference_start() -> tuple[tuple[float, ...], tuple[float, ...], float, tuple[float, ...]]:
+    """``(q0, qd0, duration, tau0)`` of the built-in pick-and-place (fallbacks if it cannot be computed).
+
+    ``tau0`` is the nominal torque of the first sample: what the controller FMU outputs after
+    initialisation at ``t = 0`` (both kinds: ``reference.tau[reference.index(t_start)]``), hence the
+    start of the plant's ``tau`` input, as ``q0``/``qd0`` are the starts of the controller's
+    ``q``/``qd`` inputs and of the plant's ``q_start``/``qd_start``.
+    """
     try:
         from riapc.model import trajectory
 
         ref = trajectory.default_reference("puma560")
-        return tuple(map(float, ref.q[0])), tuple(map(float, ref.qd[0])), float(ref.duration)
+        return (tuple(map(float, ref.q[0])), tuple(map(float, ref.qd[0])), float(ref.duration),
+                tuple(map(float, ref.tau[0])))  # fmt: skip
     except (ImportError, AttributeError, ValueError, RuntimeError):
-        return _FALLBACK_Q0, (0.0,) * len(_FALLBACK_Q0), _FALLBACK_STOP
+        return _FALLBACK_Q0, (0.0,) * len(_FALLBACK_Q0), _FALLBACK_STOP, (0.0,) * len(_FALLBACK_Q0)
+
+
+def _q0(n: int) -> tuple[float, ...]:
+    return _reference_start()[0]
+
+
+def _qd0(n: int) -> tuple[float, ...]:
+    return _reference_start()[1]
+
+
+def _tau0(n: int) -> tuple[float, ...]:
+    return _reference_start()[3]
 
 
 def default_stop_time() -> float:
@@ -128,14 +161,14 @@ def _tau_max_default(n: int) -> tuple[float, ...]:
 
 
 # ============================================================================ the tables
-_R, _I, _B, _S = "Real", "Integer", "Boolean", "String"
+_R, _I, _B = "Real", "Integer", "Boolean"
 _IN, _OUT, _PAR = "input", "output", "parameter"
 
 CONTROLLER = Interface(
     "RIAPCController",
     (
-        Var("q", _IN, _R, "measured joint position", "step.q", JOINTS, "rad", "deg", high=Q_SCALE),
-        Var("qd", _IN, _R, "measured joint velocity", "step.qd", JOINTS, "rad/s", "deg/s", high=QD_GARBAGE),
+        Var("q", _IN, _R, "measured joint position", "step.q", JOINTS, "rad", "deg", start=_q0, high=Q_SCALE),
+        Var("qd", _IN, _R, "measured joint velocity", "step.qd", JOINTS, "rad/s", "deg/s", start=_qd0, high=QD_GARBAGE),
         Var("q_ref", _IN, _R, "external reference position (reference_source = 1)", "step.ref.q", JOINTS, "rad", "deg",
             high=Q_SCALE),
         Var("qd_ref", _IN, _R, "external reference velocity (reference_source = 1)", "step.ref.qd", JOINTS, "rad/s",
@@ -148,11 +181,11 @@ CONTROLLER = Interface(
         Var("rho", _OUT, _R, "uncertainty bound rho_k of the robust term (12)", "info.rho", unit="N.m",
             start=lambda n: ControllerSettings().rho_start, high=TAU_GARBAGE),
         Var("feasible", _OUT, _B, "the LP (11) had a feasible alpha in this step", "info.feasible", start=True),
-        Var("controller", _PAR, _S, "controller: " + ", ".join(FMU_CONTROLLERS), "controller.name", start="riapc",
-            choices=FMU_CONTROLLERS),
+        Var("controller", _PAR, _I, "controller: " + ", ".join(FMU_CONTROLLERS), "controller.name", start="riapc",
+            items=CONTROLLER_ITEMS),
         Var("reference_source", _PAR, _I,
             "0: built-in pick-and-place (riapc.model.trajectory.default_reference); 1: inputs q_ref, qd_ref, qdd_ref",
-            "controller.reference", start=0, choices=(0, 1)),
+            "controller.reference", start=0, items=REFERENCE_ITEMS),
         Var("horizon", _PAR, _I, "", "settings.horizon"),
         Var("relinearize_every", _PAR, _I, "", "settings.relinearize_every"),
         Var("tau_max", _PAR, _R, "", "settings.tau_max", JOINTS),
@@ -164,13 +197,13 @@ CONTROLLER = Interface(
         Var("ml_input_factor", _PAR, _R, "", "settings.ml_input_factor"),
         Var("sample_time", _PAR, _R, "control period h; every communication step must equal it", "settings.sample_time",
             unit="s", low=SAMPLE_TIME_RANGE[0], high=SAMPLE_TIME_RANGE[1]),
-        Var("rho_sensitivity", _PAR, _S, "sensitivity in the rho update: per_second (printed eq. 15) or discrete",
+        Var("rho_sensitivity", _PAR, _I, "sensitivity in the rho update: per_second (printed eq. 15) or discrete",
             "settings.rho_sensitivity"),
-        Var("robust_surface", _PAR, _S, "sliding surface: paper (z = D^T Q xi) or riccati (z = D^T P_LQ xi)",
+        Var("robust_surface", _PAR, _I, "sliding surface: paper (z = D^T Q xi) or riccati (z = D^T P_LQ xi)",
             "settings.robust_surface"),
-        Var("discretization", _PAR, _S, "discretisation of the linearised model: euler or zoh", "settings.discretization"),
+        Var("discretization", _PAR, _I, "discretisation of the linearised model: euler or zoh", "settings.discretization"),
         Var("lookahead", _PAR, _B, "", "settings.lookahead"),
-        Var("interpolation", _PAR, _S, "IAPC/RIAPC interpolation: lm (LQ + ML, the paper's LP), lt (LQ + tail), lmt (LQ + ML + tail, exact LP), lmt_qp (the cost QP); not lm: the numpy core (the native FMU implements lm only)", "settings.interpolation", start="lm", choices=("lm", "lt", "lmt", "lmt_qp")),
+        Var("interpolation", _PAR, _I, "IAPC/RIAPC interpolation: lm (LQ + ML, the paper's LP), lt (LQ + tail), lmt (LQ + ML + tail, exact LP), lmt_qp (the cost QP); not lm: the numpy core (the native FMU implements lm only)", "settings.interpolation"),
     ),
     direct_feedthrough=False,
 )  # fmt: skip
@@ -182,24 +215,25 @@ CONTROLLER = settings_variables(CONTROLLER)
 PLANT = Interface(
     "PUMA560Plant",
     (
-        Var("tau", _IN, _R, "commanded joint torque", "step.tau", JOINTS, "N.m", high=TAU_SCALE),
+        Var("tau", _IN, _R, "commanded joint torque (start: the controller FMU's output after initialisation)", "step.tau",
+            JOINTS, "N.m", start=_tau0, high=TAU_SCALE),
         Var("q", _OUT, _R, "measured joint position (sensor offsets included)", "measure.q", JOINTS, "rad", "deg",
-            start=lambda n: _reference_start()[0], high=Q_GARBAGE),
+            start=_q0, high=Q_GARBAGE),
         Var("qd", _OUT, _R, "measured joint velocity", "measure.qd", JOINTS, "rad/s", "deg/s",
-            start=lambda n: _reference_start()[1], high=QD_GARBAGE),
+            start=_qd0, high=QD_GARBAGE),
         Var("tau_applied", _OUT, _R, "torque applied in the last step: saturated input + torque pulses",
             "state.tau_applied", JOINTS, "N.m", high=TAU_APPLIED_MAX),
         Var("saturated", _OUT, _B, "any joint's input torque was clipped in the last step", "state.saturated"),
         Var("ee_pos", _OUT, _R, "end-effector (frame ee) position in the world frame, axis", "ee_pos", 3, "m",
             element="axis"),
         Var("q_true", _OUT, _R, "true joint position (no sensor offset; for logging and metrics)", "state.q", JOINTS,
-            "rad", "deg", start=lambda n: _reference_start()[0], high=Q_GARBAGE),
+            "rad", "deg", start=_q0, high=Q_GARBAGE),
         Var("qd_true", _OUT, _R, "true joint velocity (for logging and metrics)", "state.v", JOINTS, "rad/s", "deg/s",
-            start=lambda n: _reference_start()[1], high=QD_GARBAGE),
+            start=_qd0, high=QD_GARBAGE),
         Var("q_start", _PAR, _R, "initial joint position", "plant.q0", JOINTS, "rad", "deg",
-            start=lambda n: _reference_start()[0], low=-Q_SCALE, high=Q_SCALE),
+            start=_q0, low=-Q_SCALE, high=Q_SCALE),
         Var("qd_start", _PAR, _R, "initial joint velocity", "plant.v0", JOINTS, "rad/s", "deg/s",
-            start=lambda n: _reference_start()[1], low=-QD_SCALE, high=QD_SCALE),
+            start=_qd0, low=-QD_SCALE, high=QD_SCALE),
         Var("tau_max", _PAR, _R, "actuator torque limit (> 0)", "settings.tau_max", JOINTS, "N.m", start=_tau_max_default,
             low=0.0, high=TAU_SCALE, low_open=True),
         Var("payload_mass", _PAR, _R, "unmodelled payload at the ee frame (>= 0)", "perturbed.payload_mass", unit="kg",
@@ -214,8 +248,8 @@ PLANT = Interface(
         Var("friction", _PAR, _B, "apply the PUMA-560 viscous + Coulomb joint friction", "settings.friction"),
         Var("substeps", _PAR, _I, "RK4 sub-steps per communication step (>= 1) [-]", "settings.substeps", start=1,
             low=1, high=MAX_SUBSTEPS),
-        Var("dist_kind", _PAR, _S, "kind of both disturbance events: " + ", ".join(DISTURBANCE_KINDS), "disturbance.kind",
-            start="position_jump", choices=DISTURBANCE_KINDS),
+        Var("dist_kind", _PAR, _I, "kind of both disturbance events: " + ", ".join(DISTURBANCE_KINDS), "disturbance.kind",
+            start="position_jump", items=DIST_KIND_ITEMS),
         Var("dist1_time", _PAR, _R, "time of disturbance event 1", "disturbance[1].time", unit="s",
             start=lambda n: _dist_times()[0], low=-TIME_SCALE, high=TIME_SCALE),
         Var("dist1_size", _PAR, _R, "size of disturbance event 1 (rad, rad/s or N.m by dist_kind; all zero = off)",

@@ -26,7 +26,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from riapc.errors import CosimParameterError
+from riapc.errors import CosimParameterError, FmuError
 from riapc.fmi.calls import CosimError, FmiCallError, FmuInstance
 from riapc.fmi.interfaces import CONNECTIONS
 from riapc.sim.simulate import DivergenceError, Trace
@@ -202,7 +202,13 @@ class CoSimulation:
                 errors.append(str(exc))
         if errors:
             raise CosimParameterError(" | ".join(errors))
-        external = int(controller_params.get("reference_source", 0)) == 1
+        source = controller_params.get("reference_source", 0)  # a value (0, 1) or an item name ("builtin", "inputs")
+        if isinstance(source, str) and "reference_source" in self.controller.variables:
+            try:
+                source = self.controller.variables["reference_source"].item_value(source)
+            except FmuError as exc:
+                raise CosimParameterError(str(exc)) from None
+        external = source == 1
         if external and reference is None:
             raise CosimParameterError("reference: controller_params['reference_source'] = 1 needs a reference to feed q_ref, qd_ref, qdd_ref")
         if self._used:

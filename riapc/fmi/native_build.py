@@ -45,6 +45,8 @@ __all__ = ["BIN_DIR_NAME", "NATIVE_DIR", "binaries_dir", "variables_text", "mode
 
 #: Folder of the installed package that holds the compiled FMU binaries (native/fmu/CMakeLists.txt).
 BIN_DIR_NAME = "_fmu_bin"
+#: Version of resources/variables.txt (2: enumerations as ``name=value`` choices).
+VARIABLES_FORMAT = 2
 #: Sub-folder of the dist folder for the native FMUs.
 NATIVE_DIR = "native"
 _LOG_CATEGORIES = ("logStatusWarning", "logStatusDiscard", "logStatusError", "logStatusFatal", "logAll")
@@ -101,7 +103,7 @@ def _start_text(var: interfaces.Var, value: Any) -> str:
 def variables_text(table: Interface, n: int, guid: str, kind: str | None = None) -> str:
     """``resources/variables.txt``: one line per scalar of ``table`` for ``n`` joints (format: docs/native_fmu.md)."""
     kind = _kind(table, kind)
-    lines = ["riapc-fmu-variables 1", f"model {table.model_name}", f"kind {kind}", f"guid {guid}", f"joints {n}"]
+    lines = [f"riapc-fmu-variables {VARIABLES_FORMAT}", f"model {table.model_name}", f"kind {kind}", f"guid {guid}", f"joints {n}"]
     vr = 0
     for var in table:
         starts = var.start_values(n)
@@ -109,7 +111,10 @@ def variables_text(table: Interface, n: int, guid: str, kind: str | None = None)
             if any(c.isspace() for c in name + var.feeds):
                 raise FmuBuildError(f"{name}: names and feeds may not hold white space")
             start = _enc(_start_text(var, starts[i]))
-            choices = "-" if var.choices is None else ",".join(_enc(str(c)) for c in var.choices)
+            if var.items is not None:  # an enumeration: name=value per item (the C++ maps values to names)
+                choices = ",".join(f"{_enc(item.name)}={item.value}" for item in var.items)
+            else:
+                choices = "-" if var.choices is None else ",".join(_enc(str(c)) for c in var.choices)
             lines.append(" ".join([
                 "var", str(vr), name, var.type, var.causality, var.fmi_variability or "continuous", var.feeds,
                 str(i if var.is_vector else -1), start, "-" if var.low is None else _num(var.low),

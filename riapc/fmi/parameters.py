@@ -79,7 +79,8 @@ def controller_parameters(
         A controller the FMU does not have, or a non-default setting it has no parameter for.
     """
     refuse = refuse or FmuScenarioError
-    offered = table.feeding("controller.name").choices or ()
+    var = table.feeding("controller.name")
+    offered = tuple(i.name for i in var.items) if var.items is not None else (var.choices or ())
     if controller not in offered:
         raise refuse(f"controller {controller!r} is not in the controller FMU (it has {list(offered)})")
     out: dict[str, Any] = {table.feeding("controller.name").name: controller,

@@ -138,13 +138,19 @@ class TableSlave(StateMixin):
     def _key(p: Mapping[str, Any]) -> tuple:
         return tuple(sorted(p.items()))
 
+    @staticmethod
+    def _word(var: Var, value: Any) -> Any:
+        """An enumeration's value as its item name (what the library reads), any other value as it is."""
+        return var.item_name(value) if var.items is not None else value
+
     def _feed(self, p: Mapping[str, Any], feeds: str) -> Any:
-        """The parameter value whose ``feeds`` is exactly ``feeds``."""
-        return p[self.INTERFACE.feeding(feeds).name]
+        """The parameter value whose ``feeds`` is exactly ``feeds`` (an enumeration: its item name)."""
+        var = self.INTERFACE.feeding(feeds)
+        return self._word(var, p[var.name])
 
     def _feeds(self, p: Mapping[str, Any], prefix: str) -> dict[str, Any]:
-        """``{feed key: value}`` of the parameters whose ``feeds`` start with ``prefix + "."``."""
-        return {v.feeds[len(prefix) + 1:]: p[v.name] for v in self.INTERFACE.select("parameter", prefix + ".")}
+        """``{feed key: value}`` of the parameters whose ``feeds`` start with ``prefix + "."`` (enumerations by item name)."""
+        return {v.feeds[len(prefix) + 1:]: self._word(v, p[v.name]) for v in self.INTERFACE.select("parameter", prefix + ".")}
 
     def _check_inputs(self, names: Sequence[str], t: float) -> str | None:
         """The first non-finite input, or one past its table scale, as a message naming it."""

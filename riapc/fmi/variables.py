@@ -15,7 +15,7 @@ from riapc.control import schema
 from riapc.control.settings import ControllerSettings
 from riapc.errors import FmuError
 
-__all__ = ["JOINTS", "TYPES", "Var", "Interface", "base_name", "settings_variables"]
+__all__ = ["JOINTS", "TYPES", "Item", "Var", "Interface", "base_name", "enumeration", "settings_variables"]
 
 #: ``size`` of a per-joint vector variable.
 JOINTS = "joints"
@@ -28,6 +28,38 @@ _XYZ = "xyz"
 def base_name(name: str) -> str:
     """``"tau_max[3]"`` -> ``"tau_max"`` (a scalar's name is its own base name)."""
     return name.split("[", 1)[0]
+
+
+@dataclasses.dataclass(frozen=True)
+class Item:
+    """One item of an enumeration (FMI 2.0 ``<Item name value description/>``)."""
+
+    name: str
+    value: int
+    description: str = ""
+
+
+def enumeration(names: Any, descriptions: Any = None, first: int = 1) -> tuple[Item, ...]:
+    """Items ``names[i]`` with the values ``first + i`` (FMI and Modelica number items from 1).
+
+    Parameters
+    ----------
+    names : sequence of str
+        The item names, in order (the catalogue's, the settings schema's choices).
+    descriptions : sequence of str or mapping, optional
+        One description per name (a mapping: by name; missing names get none).
+    first : int
+        Value of the first item.
+    """
+    names = tuple(names)
+    if isinstance(descriptions, dict):
+        descriptions = [descriptions.get(n, "") for n in names]
+    descriptions = list(descriptions) if descriptions is not None else [""] * len(names)
+    return tuple(Item(str(n), first + i, str(d)) for i, (n, d) in enumerate(zip(names, descriptions)))
+
+
+def _camel(name: str) -> str:
+    return "".join(part[:1].upper() + part[1:] for part in name.split("_"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,7 +94,11 @@ class Var:
     low_open : bool
         The parameter must be ``> low`` (not ``>= low``).
     choices : tuple, optional
-        The accepted values of a String or Integer parameter.
+        The accepted values of a String or Integer parameter (of an enumeration: its item values).
+    items : tuple of Item, optional
+        An Integer parameter with a fixed set of values is an FMI 2.0 enumeration: its items
+        (``<TypeDefinitions>`` type :attr:`declared_type`; the variable is ``<Enumeration>``, read and
+        set with ``fmi2GetInteger`` / ``fmi2SetInteger``).  ``start`` may be an item name.
     """
 
     name: str
@@ -80,6 +116,7 @@ class Var:
     low_open: bool = False
     choices: tuple[Any, ...] | None = None
     element: str = "joint"
+    items: tuple[Item, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.causality not in _CAUSALITIES:
@@ -92,6 +129,13 @@ class Var:
             raise FmuError(f"{self.name}: size must be None, {JOINTS!r} or an int >= 1, got {self.size!r}")
         if (self.unit is not None or self.display_unit is not None) and self.type != "Real":
             raise FmuError(f"{self.name}: only Real variables have units")
+        if self.items is not None:
+            if self.type != "Integer" or not self.items:
+                raise FmuError(f"{self.name}: an enumeration is an Integer with at least one item")
+            names, values = [i.name for i in self.items], [i.value for i in self.items]
+            if len(set(names)) != len(names) or len(set(values)) != len(values):
+                raise FmuError(f"{self.name}: enumeration items and values must be unique, got {list(zip(names, values))}")
+            object.__setattr__(self, "choices", tuple(values))
 
     # ------------------------------------------------------------------ derived
     @property
@@ -117,6 +161,35 @@ class Var:
         return f"{self.description}, joint {i + 1}"
 
     @property
+    def declared_type(self) -> str | None:
+        """Name of the enumeration's ``SimpleType`` (``"RhoSensitivity"`` for ``rho_sensitivity``); None if not one."""
+        return None if self.items is None else _camel(self.name)
+
+    def item_value(self, name: str) -> int:
+        """The value of the enumeration item ``name``.
+
+        Raises
+        ------
+        FmuError
+            Not an enumeration, or no such item (the message lists the items).
+        """
+        for item in self.items or ():
+            if item.name == name:
+                return item.value
+        raise FmuError(f"{self.name}: {name!r} is not one of {self.items_text()}")
+
+    def item_name(self, value: int) -> str:
+        """The name of the enumeration item of ``value`` (FmuError if none, listing the items)."""
+        for item in self.items or ():
+            if item.value == value:
+                return item.name
+        raise FmuError(f"{self.name}: {value!r} is not one of {self.items_text()}")
+
+    def items_text(self) -> str:
+        """``"lq (1), lq_robust (2), ..."``: the items as the refusal messages list them."""
+        return ", ".join(f"{i.name} ({i.value})" for i in self.items or ())
+
+    @property
     def fmi_variability(self) -> str | None:
         """The variability written to the model description (None: FMI's default, continuous)."""
         if self.variability is not None:
@@ -135,6 +208,8 @@ class Var:
             start = getattr(ControllerSettings(), self._settings_field())
         if callable(start):
             start = start(n)
+        if self.items is not None and isinstance(start, str):
+            start = self.item_value(start)
         if start is None:
             start = {"Real": 0.0, "Integer": 0, "Boolean": False, "String": ""}[self.type]
         values = list(start) if isinstance(start, (list, tuple, np.ndarray)) else [start] * k
@@ -175,6 +250,8 @@ class Var:
             if self.choices is not None and value not in self.choices:
                 return f"parameter {scalar} = {value!r}: expected one of {', '.join(map(str, self.choices))}"
             return None
+        if self.items is not None and x not in self.choices:
+            return f"parameter {scalar} = {value!r}: expected one of {self.items_text()}"
         if self.choices is not None and x not in self.choices:
             return f"parameter {scalar} = {value!r}: expected one of {', '.join(map(str, self.choices))}"
         lo, hi = self.low, self.high
@@ -266,7 +343,8 @@ _FMI_TYPES = {"float": "Real", "vector": "Real", "int": "Integer", "bool": "Bool
 def settings_variables(table: Interface, cls: type = ControllerSettings) -> Interface:
     """``table`` with its ``settings.<field>`` parameters completed from the settings schema.
 
-    A variable's own ``unit``, ``low``/``high``/``low_open`` and ``choices`` win; the schema fills
+    An Integer variable fed by a ``str`` setting with choices becomes an enumeration of those
+    choices (items numbered from 1 in the schema's order), as does an appended one.  A variable's own ``unit``, ``low``/``high``/``low_open`` and ``choices`` win; the schema fills
     what it leaves out (and its description if empty).  A schema field marked ``fmu`` that the table
     does not declare is appended as a parameter (value references of the others unchanged): a new
     scalar setting becomes an FMU parameter without an edit here.
@@ -277,17 +355,21 @@ def settings_variables(table: Interface, cls: type = ControllerSettings) -> Inte
         s = fields.get(v.feeds[len("settings."):]) if v.feeds.startswith("settings.") else None
         if s is not None:
             unit = v.unit if v.unit is not None else (s.unit if s.unit in _FMI_UNITS and v.type == "Real" else None)
+            enum = v.type == "Integer" and s.kind == "str" and v.items is None and s.choices is not None
             v = dataclasses.replace(
                 v, description=v.description or s.summary, unit=unit,
                 low=v.low if v.low is not None else s.low, high=v.high if v.high is not None else s.high,
                 low_open=v.low_open if v.low is not None else s.low_open,
-                choices=v.choices if v.choices is not None else s.choices)
+                choices=v.choices if v.choices is not None or enum else s.choices,
+                items=enumeration(s.choices) if enum else v.items)
         out.append(v)
     fed = {v.feeds for v in out}
     for s in fields.values():
         if s.fmu and f"settings.{s.name}" not in fed and s.size != "2n":
-            kind = _FMI_TYPES[s.kind]
+            enum = s.kind == "str" and s.choices is not None  # a word of a fixed set: an enumeration
+            kind = "Integer" if enum else _FMI_TYPES[s.kind]
             out.append(Var(s.name, "parameter", kind, s.summary, f"settings.{s.name}", JOINTS if s.size == "n" else None,
                            s.unit if s.unit in _FMI_UNITS and kind == "Real" else None, low=s.low, high=s.high,
-                           low_open=s.low_open, choices=s.choices))
+                           low_open=s.low_open, choices=None if enum else s.choices,
+                           items=enumeration(s.choices) if enum else None))
     return dataclasses.replace(table, variables=tuple(out))

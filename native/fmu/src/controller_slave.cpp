@@ -83,7 +83,7 @@ std::shared_ptr<const ControllerResources> load(const std::string& dir) {
   return r;
 }
 
-/// A parameter value as settings-text words (Reals to the bit).
+/// A parameter value as settings-text words (Reals to the bit, an enumeration as its item name).
 std::string words_of(const std::vector<const ScalarVar*>& vs, const Values& v, std::string& error) {
   std::string out;
   for (const ScalarVar* x : vs) {
@@ -91,7 +91,18 @@ std::string words_of(const std::vector<const ScalarVar*>& vs, const Values& v, s
     std::string w;
     switch (x->type) {
       case Type::Real: w = repr(v.r[slot]); break;
-      case Type::Integer: w = std::to_string(v.i[slot]); break;
+      case Type::Integer:
+        w = std::to_string(v.i[slot]);
+        if (!x->items.empty()) {
+          w.clear();
+          for (const auto& it : x->items)
+            if (it.second == v.i[slot]) w = it.first;
+          if (w.empty()) {
+            error = "parameter " + x->name + " = " + std::to_string(v.i[slot]) + " is not one of its items";
+            return "";
+          }
+        }
+        break;
       case Type::Boolean: w = v.b[slot] ? "true" : "false"; break;
       case Type::String:
         w = v.s[slot];
@@ -290,7 +301,7 @@ class ControllerSlave final : public Slave {
     text += "end\n";
     try {
       const riapc::Settings s = riapc::read_settings_text(text);
-      const riapc::Kind kind = riapc::parse_kind(string(name_));
+      const riapc::Kind kind = riapc::parse_kind(item(name_));
       std::shared_ptr<const riapc::Reference> ref;
       if (integer(source_) == 0) {
         ref = res_->reference;

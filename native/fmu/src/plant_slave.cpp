@@ -193,8 +193,8 @@ class PlantSlave final : public Slave {
     cfg.friction = boolean(friction_);
     cfg.substeps = integer(substeps_);
     DisturbanceKind kind;
-    if (!parse_disturbance_kind(string(kind_), kind))
-      throw std::runtime_error("kind: unknown disturbance kind '" + clip(string(kind_)) + "'");
+    if (!parse_disturbance_kind(item(kind_), kind))
+      throw std::runtime_error("kind: unknown disturbance kind " + std::to_string(integer(kind_)));
     for (const Event& e : events_) {
       Disturbance d;
       d.time = real(e.time);

@@ -154,7 +154,7 @@ VariableMap read_variables(const std::string& path) {
   Lines r(path);
   VariableMap m;
   r.expect("riapc-fmu-variables");
-  r.integer("format version", 1, 1);
+  r.integer("format version", 2, 2);  // riapc.fmi.native_build.VARIABLES_FORMAT
   r.done();
   r.expect("model");
   m.model = r.word("model identifier");
@@ -231,8 +231,27 @@ VariableMap read_variables(const std::string& path) {
     const std::string unit = r.word("unit");
     v.unit = unit == "-" ? "" : percent_decode(unit);
     const std::string choices = r.word("choices");
-    if (choices != "-")
-      for (const std::string& c : split(choices, ',')) v.choices.push_back(percent_decode(c));
+    if (choices != "-") {
+      for (const std::string& c : split(choices, ',')) {
+        const auto eq = c.find('=');
+        if (eq == std::string::npos) {
+          if (!v.items.empty()) r.fail(v.name + ": choice '" + clip_text(c, 80) + "' is not name=value like the others");
+          v.choices.push_back(percent_decode(c));
+          continue;
+        }
+        // an enumeration item: name=value (the value is what fmi2SetInteger sends, the name what the core reads)
+        if (v.type != Type::Integer) r.fail(v.name + ": only an Integer can be an enumeration");
+        if (!v.choices.empty() && v.items.empty()) r.fail(v.name + ": choice '" + clip_text(c, 80) + "' mixes name=value with plain choices");
+        const std::string value = c.substr(eq + 1);
+        long long x = 0;
+        const auto res = std::from_chars(value.data(), value.data() + value.size(), x);
+        if (value.empty() || res.ec != std::errc() || res.ptr != value.data() + value.size() || x < -2147483648LL ||
+            x > 2147483647LL)
+          r.fail(v.name + ": item '" + clip_text(c, 80) + "' has no Integer value");
+        v.items.emplace_back(percent_decode(c.substr(0, eq)), static_cast<int>(x));
+        v.choices.push_back(std::to_string(x));
+      }
+    }
     r.done();
     if (m.by_vr.count(v.vr)) r.fail("value reference " + std::to_string(v.vr) + " is declared twice");
     v.slot = m.count[static_cast<int>(v.type)]++;

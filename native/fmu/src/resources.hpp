@@ -3,7 +3,7 @@
 //
 //   variables.txt   the interface table (riapc.fmi.interfaces), one scalar per line: value
 //                   reference, name, type, causality, variability, feeds, element, start, range,
-//                   unit, choices.  The C++ never hard-codes a value reference: it finds each
+//                   unit, choices (an enumeration: name=value items).  The C++ never hard-codes a value reference: it finds each
 //                   variable by its `feeds` key (the table's routing: "step.q", "settings.horizon").
 //   model.txt       the arm (riapc.control.native.model_text of the pin.Model)
 //   settings.txt    ControllerSettings() (riapc.control.native.settings_text), controller only
@@ -49,6 +49,8 @@ struct ScalarVar {
   double low = 0.0, high = 0.0;
   std::string unit;      // "" when none
   std::vector<std::string> choices;  // String or Integer choices (as text); empty when none
+  // An enumeration (an Integer with `name=value` choices): its items in table order; empty when not one.
+  std::vector<std::pair<std::string, int>> items;
   int slot = 0;          // index into the value store of its type
 };
 

@@ -377,6 +377,14 @@ fmi2Status Slave::set_string(const fmi2ValueReference vr[], size_t n, const fmi2
 }
 
 // ------------------------------------------------------------------ checks for the models
+const std::string& Slave::item(const ScalarVar* v) const {
+  static const std::string* none = new std::string;
+  const int x = v_.i[static_cast<std::size_t>(v->slot)];
+  for (const auto& it : v->items)
+    if (it.second == x) return it.first;
+  return *none;
+}
+
 std::string Slave::check_parameters() const {
   for (const ScalarVar& v : vars_->vars) {
     if (v.causality != Causality::parameter) continue;
@@ -394,9 +402,10 @@ std::string Slave::check_parameters() const {
       const std::string text = v.type == Type::String ? v_.s[slot] : std::to_string(v_.i[slot]);
       bool ok = false;
       std::string list;
-      for (const std::string& c : v.choices) {
-        ok = ok || c == text;
-        list += (list.empty() ? "" : ", ") + c;
+      for (std::size_t c = 0; c < v.choices.size(); ++c) {
+        ok = ok || v.choices[c] == text;
+        // an enumeration lists its items as riapc.fmi.variables.Var.items_text does: "lq (1), lq_robust (2)"
+        list += (list.empty() ? "" : ", ") + (v.items.empty() ? v.choices[c] : v.items[c].first + " (" + v.choices[c] + ")");
       }
       if (!ok) return "parameter " + v.name + " = " + value_repr(v, v_) + ": expected one of " + list;
     }

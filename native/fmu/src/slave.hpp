@@ -203,6 +203,8 @@ class Slave {
   bool boolean(const ScalarVar* v) const { return v_.b[static_cast<std::size_t>(v->slot)] != 0; }
   void set_boolean_value(const ScalarVar* v, bool x) { v_.b[static_cast<std::size_t>(v->slot)] = x ? 1 : 0; }
   const std::string& string(const ScalarVar* v) const { return v_.s[static_cast<std::size_t>(v->slot)]; }
+  /// The item name of an enumeration's current value ("" when it is none of its items).
+  const std::string& item(const ScalarVar* v) const;
   double start_time() const { return start_time_; }
   /// The first parameter outside its table range or choices (riapc.fmi.interfaces.Var.check), "" if none.
   std::string check_parameters() const;

@@ -32,6 +32,7 @@ typedef struct {
   char name[128];
   unsigned vr;
   char type[16];
+  char declared[64]; /* an Enumeration's declaredType */
 } Var;
 
 typedef struct {
@@ -41,6 +42,7 @@ typedef struct {
   char id[128];
   Var vars[MAXV];
   int nvars;
+  char* xml; /* the model description (its TypeDefinitions name the enumeration items) */
   void* lib;
   fmi2Component c;
   fmi2InstantiateTYPE* instantiate;
@@ -116,9 +118,28 @@ static int read_description(Fmu* f) {
     const char* t = tag_end + 1;
     while (*t && *t != '<') ++t;
     sscanf(t + 1, "%15[A-Za-z]", v->type);
+    const char* typed_end = strchr(t, '>');
+    v->declared[0] = '\0';
+    if (typed_end) attr(t, typed_end, "declaredType", v->declared, sizeof v->declared);
     f->nvars++;
   }
-  free(xml);
+  f->xml = xml;
+  return 1;
+}
+
+/* The value of item `item` of the enumeration type `type` (TypeDefinitions); 0 when there is none. */
+static int item_value(const Fmu* f, const char* type, const char* item, fmi2Integer* out) {
+  char key[256];
+  snprintf(key, sizeof key, "<SimpleType name=\"%s\"", type);
+  const char* st = strstr(f->xml, key);
+  const char* stop = st ? strstr(st, "</SimpleType>") : NULL;
+  if (!stop) return 0;
+  snprintf(key, sizeof key, "<Item name=\"%s\"", item);
+  const char* it = strstr(st, key);
+  const char* it_end = it ? strchr(it, '>') : NULL;
+  char value[32];
+  if (!it || it > stop || !it_end || !attr(it, it_end, "value", value, sizeof value)) return 0;
+  *out = (fmi2Integer)strtol(value, NULL, 10);
   return 1;
 }
 
@@ -204,8 +225,14 @@ static int set_param(Fmu* f, const char* assignment) {
   if (strcmp(v->type, "Real") == 0) {
     fmi2Real x = strtod(value, NULL);
     CHECK(f->set_real(f->c, &v->vr, 1, &x), name);
-  } else if (strcmp(v->type, "Integer") == 0) {
-    fmi2Integer x = (fmi2Integer)strtol(value, NULL, 10);
+  } else if (strcmp(v->type, "Integer") == 0 || strcmp(v->type, "Enumeration") == 0) {
+    char* rest = NULL;
+    fmi2Integer x = (fmi2Integer)strtol(value, &rest, 10);
+    /* an Enumeration by item name (controller=riapc) or by value (controller=4) */
+    if (strcmp(v->type, "Enumeration") == 0 && (rest == value || *rest) && !item_value(f, v->declared, value, &x)) {
+      fprintf(stderr, "%s: %s: '%s' is not an item of %s\n", f->label, name, value, v->declared);
+      return 0;
+    }
     CHECK(f->set_integer(f->c, &v->vr, 1, &x), name);
   } else if (strcmp(v->type, "Boolean") == 0) {
     fmi2Boolean x = strcmp(value, "true") == 0 || strcmp(value, "1") == 0;
