@@ -19,7 +19,7 @@ from fmpy.validation import validate_fmu
 from riapc.control import catalogue, schema
 from riapc.errors import FmuError
 from riapc.fmi import description, interfaces
-from riapc.fmi.cosim import CoSimulation, CosimParameterError, FmuInstance
+from riapc.fmi.cosim import CoSimulation, CosimParameterError, FmiCallError, FmuInstance
 from riapc.model import trajectory
 from riapc.model.plant import DISTURBANCE_KINDS
 
@@ -133,5 +133,6 @@ def test_enumerations_in_the_model_description_and_by_setinteger(request: pytest
     with FmuInstance(pf, "p") as p:
         with pytest.raises(CosimParameterError, match="earthquake.*position_jump \\(1\\)"):
             p.set("dist_kind", "earthquake")  # by name: refused before the FMU sees it
-        with pytest.raises(CosimParameterError, match="dist_kind = 9: expected one of position_jump \\(1\\), sensor_offset"):
-            p.initialize(0.0, {"dist_kind": 9})  # by value: the FMU refuses it at fmi2ExitInitializationMode
+        # by value: the FMU refuses it at fmi2ExitInitializationMode (native: fmi2Error; pythonfmu: a logged error)
+        with pytest.raises((CosimParameterError, FmiCallError), match="dist_kind = 9: expected one of position_jump \\(1\\), sensor"):
+            p.initialize(0.0, {"dist_kind": 9})

@@ -272,7 +272,7 @@ def test_plant_fmu_of_another_arm_equals_the_python_plant(tmp_path: Path) -> Non
     model = robots.load("panda")
     n = model.nv
     q0 = np.clip(np.zeros(n), model.lowerPositionLimit, model.upperPositionLimit) * 0.5
-    starts = {"q": q0, "qd": np.zeros(n), "q_true": q0, "qd_true": np.zeros(n), "q_start": q0, "qd_start": np.zeros(n),
+    starts = {"tau": np.zeros(n), "q": q0, "qd": np.zeros(n), "q_true": q0, "qd_true": np.zeros(n), "q_start": q0, "qd_start": np.zeros(n),
               "tau_max": np.full(n, 200.0)}  # fmt: skip
     table = interfaces.PLANT.with_model_name("PandaPlant")
     table = dataclasses.replace(table, variables=tuple(

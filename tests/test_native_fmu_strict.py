@@ -235,9 +235,9 @@ def test_messages_name_fmi_functions_compact_numbers_clipped_host_text(native: t
     with FmuInstance(native[0], "s") as c:
         c.fmu.setupExperiment(startTime=0.0)
         c.fmu.enterInitializationMode()
-        c.set("rho_sensitivity", "y" * 100_000)
+        c.set("rho_sensitivity", 2**31 - 1)  # an enumeration (no String parameter is left): the items are named
         assert _raw(c, "fmi2ExitInitializationMode") == ERROR
-        assert "rho_sensitivity" in _last(c) and "[truncated, 100000 bytes]" in _last(c) and len(_last(c)) < 1000, _last(c)[:300]
+        assert _last(c).endswith("parameter rho_sensitivity = 2147483647: expected one of per_second (1), discrete (2)"), _last(c)[:300]
 
 
 def test_instantiate_clips_the_guid_and_the_resource_location(native: tuple[Path, Path], tmp_path: Path) -> None:

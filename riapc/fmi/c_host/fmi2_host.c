@@ -130,11 +130,11 @@ static int read_description(Fmu* f) {
 /* The value of item `item` of the enumeration type `type` (TypeDefinitions); 0 when there is none. */
 static int item_value(const Fmu* f, const char* type, const char* item, fmi2Integer* out) {
   char key[256];
-  snprintf(key, sizeof key, "<SimpleType name=\"%s\"", type);
+  snprintf(key, sizeof key, "<SimpleType name=\"%.200s\"", type);
   const char* st = strstr(f->xml, key);
   const char* stop = st ? strstr(st, "</SimpleType>") : NULL;
   if (!stop) return 0;
-  snprintf(key, sizeof key, "<Item name=\"%s\"", item);
+  snprintf(key, sizeof key, "<Item name=\"%.200s\"", item);
   const char* it = strstr(st, key);
   const char* it_end = it ? strchr(it, '>') : NULL;
   char value[32];
