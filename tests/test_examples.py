@@ -96,6 +96,8 @@ def test_ssp_in_libcosim(native: tuple[Path, Path], dist: Path, tmp_path: Path) 
     """ssp_libcosim.py: libcosim's SSP loader and Jacobi master give riapc's Jacobi master's q to round-off
     (measured here: 3.3e-15 rad over 0-5 s)."""
     out = _run("ssp_libcosim.py", tmp_path, dist)
+    # libcosim 0.0.6 warns that it ignores the FMUs' Enumeration parameters (docs/fmu.md, "Start values and enumerations")
+    out = "\n".join(ln for ln in out.splitlines() if "Enumeration variable type not supported" not in ln)
     assert out.startswith("5000 steps"), out
     header, data = _csv(tmp_path / "ssp_libcosim.csv")
     assert header == ["time"] + [f"q[{i}]" for i in range(1, 7)] and data.shape == (5000, 7)

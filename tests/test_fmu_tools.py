@@ -105,7 +105,10 @@ def test_documentation_describes_every_variable_as_the_model_description_does(fm
         assert (causality, variability, typ) == (first.causality, first.variability, first.type), var.name
         assert unit.split(" ")[0] == (first.unit or ("-" if first.type == "Real" else "")), var.name
         assert desc == var.description and paper, var.name
-        if causality != "output":  # the model description's start values, as the page writes them
+        if causality != "output" and first.type == "Enumeration":  # the page names the start's item
+            assert var.item_value(start) == int(first.start) and _range == " | ".join(
+                f"{a} = {b}" for a, b in first.items), var.name
+        elif causality != "output":  # the model description's start values, as the page writes them
             values = [_value(by[s].start, first.type) for s in scalars]
             shown = [start] if first.type == "String" else [_value(x, first.type) for x in start.split(" ")]
             shown = shown * len(values) if len(shown) == 1 else shown

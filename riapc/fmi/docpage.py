@@ -176,12 +176,16 @@ def _start(var: Var, n: int) -> str:
     if var.causality == "output":
         return "calculated"
     values = var.start_values(n)
+    if var.items is not None:  # an enumeration: its item's name
+        return var.item_name(values[0])
     if len(set(map(repr, values))) == 1:
         return _fmt(values[0])
     return " ".join(_fmt(v) for v in values)
 
 
 def _range(var: Var) -> str:
+    if var.items is not None:
+        return " | ".join(f"{i.name} = {i.value}" for i in var.items)
     if var.choices is not None:
         return " | ".join(map(str, var.choices))
     if var.causality != "parameter":
@@ -200,7 +204,8 @@ def _variable_rows(table: Interface, n: int, kind: str) -> list[str]:
         unit = var.unit or ("-" if var.type == "Real" else "")
         if var.display_unit:
             unit += f" ({var.display_unit})"
-        cells = [name, var.causality, var.fmi_variability or "continuous", var.type, _start(var, n), unit, _range(var),
+        typ = "Enumeration" if var.items is not None else var.type  # as modelDescription.xml declares it
+        cells = [name, var.causality, var.fmi_variability or "continuous", typ, _start(var, n), unit, _range(var),
                  var.description, paper_ref(var, kind)]  # fmt: skip
         rows.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in cells) + "</tr>")
     return rows
