@@ -136,3 +136,42 @@ def test_enumerations_in_the_model_description_and_by_setinteger(request: pytest
         # by value: the FMU refuses it at fmi2ExitInitializationMode (native: fmi2Error; pythonfmu: a logged error)
         with pytest.raises((CosimParameterError, FmiCallError), match="dist_kind = 9: expected one of position_jump \\(1\\), sensor"):
             p.initialize(0.0, {"dist_kind": 9})
+
+
+def test_integers_for_a_host_without_enumerations(native: tuple[Path, Path], tmp_path: Path) -> None:
+    """``enumerations=False``: the same parameters as Integers with their items in the description, which OSP
+    libcosim 0.0.6 (it skips FMI 2.0 enumerations) sets: its Jacobi loop with ``controller = lq`` is our
+    Jacobi master's with ``controller = lq`` to round-off (the other libcosim tests' 1e-12 rad)."""
+    import json
+    import subprocess
+    import sys
+
+    from test_cosim import LIBCOSIM_RUNNER
+
+    from riapc.fmi import native_build
+
+    pair = tuple(native_build.build(t, tmp_path, enumerations=False) for t in (interfaces.CONTROLLER, interfaces.PLANT))
+    md = description.read(pair[0])
+    assert validate_fmu(str(pair[0])) == [] and not [v for v in md.variables if v.type == "Enumeration"]
+    lq = interfaces.CONTROLLER["controller"].item_value("lq")
+    assert md.by_name["controller"].type == "Integer" and "[lq = 1, lq_robust = 2, iapc = 3, riapc = 4]" in (
+        md.by_name["controller"].description)
+    line = "    ex.real_initial_value(pi, vr[pi][name], float(value))\n"
+    assert line in LIBCOSIM_RUNNER
+    runner = LIBCOSIM_RUNNER.replace(line, "    if name.startswith('c:'):\n        ex.integer_initial_value(ci, vr[ci][name[2:]], int(value))\n"
+                                           "    else:\n    " + line)
+    script = tmp_path / "run_libcosim.py"
+    script.write_text(runner)
+    out = tmp_path / "q.npy"
+    proc = subprocess.run([sys.executable, str(script), str(pair[0]), str(pair[1]), "0.0", "0.5", str(H),
+                           json.dumps({"c:controller": lq, "payload_mass": 2.0}), str(out)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0 and "not supported" not in proc.stdout + proc.stderr, proc.stdout[-2000:] + proc.stderr[-2000:]
+    q_lc = np.load(out)  # row j: plant q after the step at t_j
+    runs = {}
+    for name in ("lq", "riapc"):
+        with CoSimulation(*pair, h=H, order="jacobi") as jac:
+            runs[name] = jac.run(0.0, 0.5, {"controller": interfaces.CONTROLLER["controller"].item_value(name)},
+                                 {"payload_mass": 2.0}, progress=False).q  # an Integer: by value; a payload to reject
+    d_lq, d_riapc = np.abs(q_lc[:-1] - runs["lq"][1:]).max(), np.abs(q_lc[:-1] - runs["riapc"][1:]).max()
+    print(f"libcosim, controller = lq as an Integer: {d_lq:.1e} rad from our lq run, {d_riapc:.1e} rad from riapc")
+    assert d_lq < 1e-12 < d_riapc  # the setting reached the FMU (riapc rejects the payload otherwise)

@@ -107,7 +107,8 @@ def _pythonpath_env() -> dict[str, str]:
     return env
 
 
-def build(script: Path, out_dir: Path, extra_files: Iterable[Path] = (), interface: Interface | None = None) -> Path:
+def build(script: Path, out_dir: Path, extra_files: Iterable[Path] = (), interface: Interface | None = None,
+          enumerations: bool = True) -> Path:
     """Build one FMU from a pythonfmu script, complete its model description from its table, add its documentation.
 
     The FMU keeps only the binaries of :func:`run_platform` and leaves ``resources/riapc/_fmu_bin``
@@ -125,6 +126,9 @@ def build(script: Path, out_dir: Path, extra_files: Iterable[Path] = (), interfa
         the slave class beside its one-import FMU script, docs/pythonfmu.md).
     interface : Interface, optional
         The FMU's interface table; default: the table of its model name.
+    enumerations : bool
+        False: the enumerations as Integers with their items in the description
+        (:func:`riapc.fmi.mdcomplete.complete_from_interface`).
 
     Returns
     -------
@@ -169,7 +173,7 @@ def build(script: Path, out_dir: Path, extra_files: Iterable[Path] = (), interfa
         xml = description.read_xml(fmu)
     except FmuError as exc:
         raise FmuBuildError(str(exc)) from exc
-    completed = complete_from_interface(xml, interface)
+    completed = complete_from_interface(xml, interface, enumerations)
     md = description.read(completed)
     table = interface if interface is not None else interfaces.by_model_name(md.model_name)
     n = max((len(md.names(v.name)) for v in table if v.size == interfaces.JOINTS), default=0)

@@ -180,7 +180,7 @@ def _min_max(var: interfaces.Var) -> tuple[float | None, float | None]:
     return (None, None) if var.high is None else (-var.high, var.high)
 
 
-def complete_from_interface(xml: bytes, interface: Interface | None = None) -> bytes:
+def complete_from_interface(xml: bytes, interface: Interface | None = None, enumerations: bool = True) -> bytes:
     """Complete a pythonfmu modelDescription.xml from the FMU's interface table.
 
     Units, display units, descriptions and variability come from the table (by base name); the
@@ -195,6 +195,10 @@ def complete_from_interface(xml: bytes, interface: Interface | None = None) -> b
         The modelDescription.xml written by pythonfmu.
     interface : Interface, optional
         Default: the table of the XML's ``modelName`` (:func:`riapc.fmi.interfaces.by_model_name`).
+    enumerations : bool
+        False: an enumeration stays an ``<Integer>`` with ``min``/``max`` of its item values and the
+        items listed in its description (``"... [lq = 1, lq_robust = 2, ...]"``), for a host that
+        does not read FMI 2.0 enumerations (OSP libcosim 0.0.6 skips them).
 
     Raises
     ------
@@ -227,7 +231,13 @@ def complete_from_interface(xml: bytes, interface: Interface | None = None) -> b
         typed = next(iter(sv), None)
         if typed is not None and sv.get("causality") in ("input", "parameter"):  # the table's start, to the bit
             typed.set("start", _start_text(var.type, var.start_values(n)[0 if i is None else i]))  # pythonfmu: %.16g
-        if typed is not None and var.items is not None:  # pythonfmu has no Enumeration: its Integer becomes one
+        if typed is not None and var.items is not None and not enumerations:  # an Integer with its table
+            sv.set("description", var.element_description(i) + " [" + ", ".join(f"{it.name} = {it.value}" for it in var.items) + "]")
+            typed.tag = "Integer"
+            typed.set("min", str(min(var.choices)))  # type: ignore[type-var]
+            typed.set("max", str(max(var.choices)))  # type: ignore[type-var]
+            typed.attrib.pop("declaredType", None)
+        elif typed is not None and var.items is not None:  # pythonfmu has no Enumeration: its Integer becomes one
             typed.tag = "Enumeration"
             typed.set("declaredType", var.declared_type)  # type: ignore[arg-type]
             enums[var.declared_type] = var  # type: ignore[index]

@@ -126,8 +126,10 @@ def variables_text(table: Interface, n: int, guid: str, kind: str | None = None)
     return "\n".join(lines) + "\n"
 
 
-def model_description(table: Interface, n: int, guid: str, stop_time: float, step: float, kind: str | None = None) -> bytes:
-    """``modelDescription.xml`` of the native FMU of ``table`` (completed from the table like the pythonfmu ones)."""
+def model_description(table: Interface, n: int, guid: str, stop_time: float, step: float, kind: str | None = None,
+                      enumerations: bool = True) -> bytes:
+    """``modelDescription.xml`` of the native FMU of ``table`` (completed from the table like the pythonfmu ones;
+    ``enumerations``: :func:`riapc.fmi.mdcomplete.complete_from_interface`)."""
     kind = _kind(table, kind)
     root = ET.Element("fmiModelDescription", {
         "fmiVersion": "2.0", "modelName": table.model_name, "guid": guid, "generationTool": "riapc.fmi.native_build",
@@ -158,7 +160,7 @@ def model_description(table: Interface, n: int, guid: str, stop_time: float, ste
             if var.causality in ("input", "parameter"):
                 typed.set("start", _start_text(var, starts[i]))
             vr += 1
-    return fmubuild.complete_from_interface(ET.tostring(root), table)
+    return fmubuild.complete_from_interface(ET.tostring(root), table, enumerations)
 
 
 def _rows(a: np.ndarray) -> str:
@@ -228,7 +230,7 @@ def _guid(table: Interface, parts: Sequence[bytes]) -> str:
 
 def build(
     table: Interface, out_dir: str | Path, bin_dir: str | Path | None = None, robot: str = "puma560",
-    sample_time: float | None = None, reference: Any = None, kind: str | None = None,
+    sample_time: float | None = None, reference: Any = None, kind: str | None = None, enumerations: bool = True,
 ) -> Path:  # fmt: skip
     """Zip one native FMU: ``out_dir/<modelIdentifier>.fmu``.
 
@@ -245,6 +247,9 @@ def build(
     kind : {"controller", "plant"}, optional
         The binary for a table of another model name (an FMU of another arm: the binaries read
         the arm from ``resources/``); default: by the model name.
+    enumerations : bool
+        False: the enumerations as Integers with their items in the description, for a host that
+        skips FMI 2.0 enumerations (OSP libcosim 0.0.6); the binary reads both alike.
 
     Raises
     ------
@@ -271,7 +276,7 @@ def build(
     blobs = [so.read_bytes()] + [p.read_bytes() for p in libs] + [files[k].encode() for k in sorted(files)]
     guid = _guid(table, blobs + [variables_text(table, n, "{}", kind).encode()])
     files["variables.txt"] = variables_text(table, n, guid, kind)
-    xml = model_description(table, n, guid, interfaces.default_stop_time(), h, kind)
+    xml = model_description(table, n, guid, interfaces.default_stop_time(), h, kind, enumerations)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     fmu = out / f"{table.model_name}.fmu"
