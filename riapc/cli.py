@@ -57,7 +57,7 @@ def _cmd_reference(args: argparse.Namespace) -> int:
 def _cmd_build(args: argparse.Namespace) -> int:
     from riapc.fmi import build_all
 
-    return build_all.main(["--dist", args.out] if args.out else [])
+    return build_all.main((["--dist", args.out] if args.out else []) + ["--platform", *args.platform])
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -116,6 +116,8 @@ def _parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("build", help="build dist/{RIAPCController,PUMA560Plant}.fmu, dist/closed_loop.ssp and the same under dist/native/")
     s.add_argument("--out", default=None, help="output folder (default ./dist)")
+    s.add_argument("--platform", nargs="+", choices=("linux64", "win64"), default=["linux64"], metavar="PLATFORM",
+                   help="binaries of the native FMUs: linux64 (default) and/or win64 (cross-compiled with mingw-w64, docs/native_fmu.md)")
     s.set_defaults(func=_cmd_build)
 
     s = sub.add_parser("run", help="the paper's section 6 through the FMUs (results into ./results)")

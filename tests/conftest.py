@@ -66,14 +66,32 @@ def native(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return native_build.build_all(tmp_path_factory.mktemp("dist"))
 
 
-_FMU_FIXTURES = {"plant_fmu", "plant_fmu_dir", "controller_fmu", "closed_loop_ssp", "native"}
+@pytest.fixture(scope="session")
+def win64_bins() -> Path:
+    """The folder of RIAPCController.dll and PUMA560Plant.dll, cross-compiled once per session with
+    mingw-w64 (riapc.fmi.cross_build: its kept build folder, so a later session only checks it);
+    skipped with the reason where mingw-w64 is missing."""
+    from riapc.errors import FmuBuildError
+    from riapc.fmi import cross_build
+
+    try:
+        cross_build.mingw_cxx()
+    except FmuBuildError as exc:
+        pytest.skip(str(exc))
+    return cross_build.win64_binaries()
+
+
+_FMU_FIXTURES = {"plant_fmu", "plant_fmu_dir", "controller_fmu", "closed_loop_ssp", "native", "win64_bins"}
 _DASK_FIXTURES = {"client"}
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Tests that use a built FMU are marked ``fmu``, those on a Dask cluster ``dask`` (``-m "not fmu and not dask"``)."""
+    """Tests that use a built FMU are marked ``fmu``, those of the win64 binaries also ``win64``, those on a
+    Dask cluster ``dask`` (``-m "not fmu and not dask"``, ``-m "not win64"``)."""
     for item in items:
         if _FMU_FIXTURES & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.fmu)
+        if "win64_bins" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.win64)
         if _DASK_FIXTURES & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.dask)

@@ -96,4 +96,8 @@ install(CODE "
   file(INSTALL \${_deps} DESTINATION \"\${CMAKE_INSTALL_PREFIX}/riapc/_fmu_bin\")
   message(STATUS \"native FMUs: bundled \${_deps}\")
 ")
+# The C++ sources, shipped in the package as riapc/_native_src: `riapc build --platform win64` from an
+# installed riapc cross-compiles them (native/fmu/cross, riapc.fmi.cross_build).  0.4 MB.
+install(DIRECTORY "${CMAKE_CURRENT_SOURCE_DIR}/../" DESTINATION riapc/_native_src
+  PATTERN "__pycache__" EXCLUDE PATTERN "*.pyc" EXCLUDE)
 message(STATUS "native FMUs: ${RIAPC_FMU_TARGETS} (-march=${RIAPC_FMU_ARCH}), installed into riapc/_fmu_bin")

@@ -3,7 +3,8 @@
 * ``DIST/RIAPCController.fmu``, ``DIST/PUMA560Plant.fmu`` (pythonfmu, :mod:`riapc.fmi.fmubuild`)
   and ``DIST/closed_loop.ssp`` (:mod:`riapc.fmi.ssp`);
 * ``DIST/native/RIAPCController.fmu``, ``DIST/native/PUMA560Plant.fmu`` (no Python needed,
-  :mod:`riapc.fmi.native_build`) and ``DIST/native/closed_loop.ssp``.
+  :mod:`riapc.fmi.native_build`; ``--platform linux64 win64`` adds ``binaries/win64``,
+  :mod:`riapc.fmi.cross_build`) and ``DIST/native/closed_loop.ssp``.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import argparse
 from pathlib import Path
 from typing import Sequence
 
-from riapc.fmi import interfaces, native_build
+from riapc.fmi import cross_build, interfaces, native_build
 from riapc.fmi.fmubuild import build, fmu_src_dir
 from riapc.fmi.ssp import build_ssp
 
@@ -20,7 +21,7 @@ __all__ = ["main"]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``build_fmu.py [-d DIST]``: build the pythonfmu and the native FMUs and their SSPs.
+    """``build_fmu.py [-d DIST] [--platform linux64 win64]``: build the pythonfmu and the native FMUs and their SSPs.
 
     Returns
     -------
@@ -29,7 +30,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     parser = argparse.ArgumentParser(prog="build_fmu.py", description=main.__doc__)
     parser.add_argument("-d", "--dist", type=Path, default=Path("dist"), help="output folder (default: dist)")
+    native_build.add_platform_argument(parser)
     args = parser.parse_args(argv)
+    # the cross build first: no mingw-w64 is a one-line error before anything is written
+    win64 = None
+    if "win64" in args.platform:
+        cross_build.mingw_cxx()
+        print(f"win64: cross-compiling the native FMU binaries in {cross_build.default_build_dir()} (minutes the first time)", flush=True)
+        win64 = cross_build.win64_binaries()
     src = fmu_src_dir()
     stop = interfaces.default_stop_time()
     plant = build(src / "puma560_plant.py", args.dist)
@@ -37,7 +45,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     controller = build(src / "riapc_controller.py", args.dist)
     print(f"built {controller}")
     print(f"built {build_ssp(plant, controller, args.dist / 'closed_loop.ssp', stop_time=stop)}")
-    n_controller, n_plant = native_build.build_all(args.dist)
+    n_controller, n_plant = native_build.build_all(args.dist, platforms=args.platform, win64_dir=win64)
     print(f"built {n_plant}")
     print(f"built {n_controller}")
     print(f"built {build_ssp(n_plant, n_controller, n_plant.parent / 'closed_loop.ssp', stop_time=stop)}")

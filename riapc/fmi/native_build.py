@@ -1,8 +1,9 @@
 """Package the native FMUs: ``dist/native/RIAPCController.fmu`` and ``dist/native/PUMA560Plant.fmu`` (docs/native_fmu.md).
 
-The binaries are compiled by ``pip install .`` (``native/fmu/``, installed as ``riapc/_fmu_bin/``:
-``<modelIdentifier>.so`` and the non-base shared libraries they load); this module only zips them
-with what they read at ``fmi2Instantiate``, all derived from the FMU's interface table
+The linux64 binaries are compiled by ``pip install .`` (``native/fmu/``, installed as ``riapc/_fmu_bin/``:
+``<modelIdentifier>.so`` and the non-base shared libraries they load), the win64 ones on request by
+:mod:`riapc.fmi.cross_build` (mingw-w64; ``platforms=("linux64", "win64")`` puts both into one FMU);
+this module only zips them with what they read at ``fmi2Instantiate``, all derived from the FMU's interface table
 (:mod:`riapc.fmi.interfaces`) and the library:
 
 * ``modelDescription.xml``: the table's scalars in value-reference order, completed by
@@ -36,12 +37,12 @@ from xml.etree import ElementTree as ET
 import numpy as np
 
 from riapc.errors import FmuBuildError
-from riapc.fmi import docpage, fmubuild, interfaces
+from riapc.fmi import cross_build, docpage, fmubuild, interfaces
 from riapc.fmi.interfaces import Interface
 from riapc.installed import compiled_path
 from riapc.report.atomic import atomic_file
 
-__all__ = ["BIN_DIR_NAME", "NATIVE_DIR", "binaries_dir", "variables_text", "model_description", "resources", "build", "build_all", "main"]
+__all__ = ["BIN_DIR_NAME", "NATIVE_DIR", "binaries_dir", "variables_text", "model_description", "resources", "build", "build_all", "add_platform_argument", "main"]
 
 #: Folder of the installed package that holds the compiled FMU binaries (native/fmu/CMakeLists.txt).
 BIN_DIR_NAME = "_fmu_bin"
@@ -228,9 +229,18 @@ def _guid(table: Interface, parts: Sequence[bytes]) -> str:
     return "{" + str(uuid.UUID(bytes=h.digest()[:16], version=5)) + "}"
 
 
+def _platforms(platforms: Sequence[str]) -> tuple[str, ...]:
+    out = tuple(dict.fromkeys(platforms))
+    bad = [p for p in out if p not in cross_build.PLATFORMS]
+    if bad or not out:
+        raise FmuBuildError(f"unknown platform {', '.join(bad) or '(none)'}; valid: {', '.join(cross_build.PLATFORMS)}")
+    return out
+
+
 def build(
     table: Interface, out_dir: str | Path, bin_dir: str | Path | None = None, robot: str = "puma560",
     sample_time: float | None = None, reference: Any = None, kind: str | None = None, enumerations: bool = True,
+    platforms: Sequence[str] = ("linux64",), win64_dir: str | Path | None = None,
 ) -> Path:  # fmt: skip
     """Zip one native FMU: ``out_dir/<modelIdentifier>.fmu``.
 
@@ -250,30 +260,46 @@ def build(
     enumerations : bool
         False: the enumerations as Integers with their items in the description, for a host that
         skips FMI 2.0 enumerations (OSP libcosim 0.0.6); the binary reads both alike.
+    platforms : sequence of {"linux64", "win64"}
+        The ``binaries/<platform>/`` folders of the FMU (one FMU for all of them).
+    win64_dir : path, optional
+        Folder with ``<binary>.dll``; default: :func:`riapc.fmi.cross_build.win64_binaries`
+        (cross-compiles them with mingw-w64, or reuses its kept build).
 
     Raises
     ------
     FmuBuildError
-        No binary for the table, a table the binaries do not implement, a bad reference.
+        No binary for the table, a table the binaries do not implement, a bad reference, an
+        unknown platform, no mingw-w64 for win64.
     """
     from riapc.model import robots
 
-    bins = Path(bin_dir) if bin_dir is not None else binaries_dir()
+    platforms = _platforms(platforms)
     kind = _kind(table, kind)
     if sample_time is not None and kind == "controller" and "sample_time" in table:
         # the FMU's default sample_time is the one its reference is sampled at
         table = dataclasses.replace(table, variables=tuple(
             dataclasses.replace(v, start=float(sample_time)) if v.name == "sample_time" else v for v in table))  # fmt: skip
-    binary = {v: k for k, v in _KIND.items()}[kind]  # the binary of that kind, zipped as <modelIdentifier>.so
-    so = bins / f"{binary}.so"
-    if not so.is_file():
-        raise FmuBuildError(f"native FMUs: {so} is missing; reinstall riapc (`pip install .` compiles native/fmu)")
-    libs = sorted(p for p in bins.iterdir() if p.is_file() and p.name != so.name and ".so" in p.name
-                  and p.stem not in _KIND)  # fmt: skip
+    binary = {v: k for k, v in _KIND.items()}[kind]  # the binary of that kind, zipped as <modelIdentifier>.so / .dll
+    zipped: list[tuple[str, bytes]] = []  # (path in the FMU, bytes)
+    if "linux64" in platforms:
+        bins = Path(bin_dir) if bin_dir is not None else binaries_dir()
+        so = bins / f"{binary}.so"
+        if not so.is_file():
+            raise FmuBuildError(f"native FMUs: {so} is missing; reinstall riapc (`pip install .` compiles native/fmu)")
+        libs = sorted(p for p in bins.iterdir() if p.is_file() and p.name != so.name and ".so" in p.name
+                      and p.stem not in _KIND)  # fmt: skip
+        zipped += [(f"binaries/linux64/{table.model_name}.so", so.read_bytes())]
+        zipped += [(f"binaries/linux64/{p.name}", p.read_bytes()) for p in libs]
+    if "win64" in platforms:
+        dll = Path(win64_dir if win64_dir is not None else cross_build.win64_binaries()) / f"{binary}.dll"
+        if not dll.is_file():
+            raise FmuBuildError(f"native FMUs: {dll} is missing (riapc.fmi.cross_build.win64_binaries builds it)")
+        zipped += [(f"binaries/win64/{table.model_name}.dll", dll.read_bytes())]  # static: nothing beside it
     n = robots.load(robot).nv
     files = resources(table, robot, sample_time, reference, kind)
     h = float(interfaces.CONTROLLER["sample_time"].start_values(n)[0] if sample_time is None else sample_time)
-    blobs = [so.read_bytes()] + [p.read_bytes() for p in libs] + [files[k].encode() for k in sorted(files)]
+    blobs = [b for _, b in zipped] + [files[k].encode() for k in sorted(files)]
     guid = _guid(table, blobs + [variables_text(table, n, "{}", kind).encode()])
     files["variables.txt"] = variables_text(table, n, guid, kind)
     xml = model_description(table, n, guid, interfaces.default_stop_time(), h, kind, enumerations)
@@ -282,8 +308,8 @@ def build(
     fmu = out / f"{table.model_name}.fmu"
     with atomic_file(fmu) as tmp, zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as z:
         z.writestr("modelDescription.xml", xml)
-        for name, data in [(f"{table.model_name}.so", blobs[0])] + [(p.name, b) for p, b in zip(libs, blobs[1:1 + len(libs)])]:
-            info = zipfile.ZipInfo(f"binaries/linux64/{name}", date_time=(2020, 1, 1, 0, 0, 0))
+        for name, data in zipped:
+            info = zipfile.ZipInfo(name, date_time=(2020, 1, 1, 0, 0, 0))
             info.external_attr = 0o755 << 16
             z.writestr(info, data, compress_type=zipfile.ZIP_DEFLATED, compresslevel=1)  # level 1: ~5x faster, ~same size
         for name in sorted(files):
@@ -294,10 +320,23 @@ def build(
     return fmu
 
 
-def build_all(dist: str | Path = "dist", bin_dir: str | Path | None = None) -> tuple[Path, Path]:
-    """Both native FMUs into ``dist/native/``: ``(RIAPCController.fmu, PUMA560Plant.fmu)``."""
+def build_all(
+    dist: str | Path = "dist", bin_dir: str | Path | None = None, platforms: Sequence[str] = ("linux64",),
+    win64_dir: str | Path | None = None,
+) -> tuple[Path, Path]:  # fmt: skip
+    """Both native FMUs into ``dist/native/``: ``(RIAPCController.fmu, PUMA560Plant.fmu)`` (parameters: :func:`build`)."""
     out = Path(dist) / NATIVE_DIR
-    return build(interfaces.CONTROLLER, out, bin_dir), build(interfaces.PLANT, out, bin_dir)
+    if "win64" in _platforms(platforms) and win64_dir is None:
+        win64_dir = cross_build.win64_binaries()  # once for both
+    kw = {"platforms": platforms, "win64_dir": win64_dir}
+    return build(interfaces.CONTROLLER, out, bin_dir, **kw), build(interfaces.PLANT, out, bin_dir, **kw)
+
+
+def add_platform_argument(parser: argparse.ArgumentParser) -> None:
+    """``--platform linux64 [win64]`` (shared by ``riapc build``, ``build_fmu.py`` and this module's main)."""
+    parser.add_argument("--platform", nargs="+", choices=cross_build.PLATFORMS, default=["linux64"], metavar="PLATFORM",
+                        help="binaries of the native FMUs, one FMU for all: linux64 (default; built by pip install .) "
+                             "and/or win64 (cross-compiled with mingw-w64, docs/native_fmu.md)")  # fmt: skip
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -305,8 +344,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m riapc.fmi.native_build", description=main.__doc__)
     parser.add_argument("-d", "--dist", type=Path, default=Path("dist"), help="output folder (default: dist)")
     parser.add_argument("--bin-dir", type=Path, default=None, help="folder of the compiled binaries (default: riapc/_fmu_bin)")
+    add_platform_argument(parser)
     args = parser.parse_args(argv)
-    for fmu in build_all(args.dist, args.bin_dir):
+    for fmu in build_all(args.dist, args.bin_dir, args.platform):
         print(f"built {fmu}")
     return 0
 

@@ -10,6 +10,9 @@
 #include <cstdlib>
 #include <fstream>
 #include <sstream>
+#ifdef _WIN32
+#include <filesystem>
+#endif
 
 namespace riapc_fmu {
 namespace {
@@ -17,7 +20,7 @@ namespace {
 /// How messages name a resource file: "resources/<file>" (the folder is the host's text; it is
 /// named once, clipped, by create_checked).
 std::string display_name(const std::string& path) {
-  const auto slash = path.find_last_of('/');
+  const auto slash = path.find_last_of("/\\");
   return "resources/" + (slash == std::string::npos ? path : path.substr(slash + 1));
 }
 
@@ -69,7 +72,12 @@ std::vector<std::string> split(const std::string& s, char sep) {
 }  // namespace
 
 std::string read_file(const std::string& path) {
+#ifdef _WIN32
+  // The path is UTF-8 (a percent-decoded URI); a narrow std::ifstream would read it in the ANSI code page.
+  std::ifstream f(std::filesystem::u8path(path), std::ios::binary);
+#else
   std::ifstream f(path, std::ios::binary);
+#endif
   if (!f) throw ResourceError(display_name(path) + ": cannot be opened (missing from the FMU's resources/ folder?)");
   std::ostringstream ss;
   ss << f.rdbuf();
@@ -85,9 +93,24 @@ std::string uri_to_path(const char* uri) {
     if (s.rfind("///", 0) == 0) s = s.substr(2);            // file:///path
     else if (s.rfind("//localhost/", 0) == 0) s = s.substr(11);  // file://localhost/path
     else if (s.rfind("//", 0) == 0) throw ResourceError("fmuResourceLocation '" + clip_text(uri) + "': remote hosts are not supported");
+    if (s.find("%00") != std::string::npos)
+      throw ResourceError("fmuResourceLocation '" + clip_text(uri) + "': %00 (a NUL byte) cannot be in a path");
     s = percent_decode(s);
+#ifdef _WIN32
+    // file:///C:/dir (RFC 8089; Wine: file:///Z:/tmp/...) -> C:/dir: the slash before a drive letter
+    // is the URI's, not the path's.  ("|" for ":" is the old form some hosts still write.)
+    const auto alpha = [](char c) { return (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z'); };
+    if (s.size() >= 3 && s[0] == '/' && alpha(s[1]) && (s[2] == ':' || s[2] == '|') && (s.size() == 3 || s[3] == '/')) {
+      s = s.substr(1);
+      s[1] = ':';
+    }
+#endif
   }
+#ifdef _WIN32
+  while (s.size() > 1 && (s.back() == '/' || s.back() == '\\') && s[s.size() - 2] != ':') s.pop_back();
+#else
   while (s.size() > 1 && s.back() == '/') s.pop_back();
+#endif
   return s;
 }
 

@@ -1,10 +1,14 @@
-/* A plain FMI 2.0 Co-Simulation master in C: dlopen + the FMI 2.0 headers that fmpy ships.
+/* A plain FMI 2.0 Co-Simulation master in C: dlopen (LoadLibrary on Windows) + the FMI 2.0 headers
+ * that fmpy ships.
  *
  * Runs RIAPCController + PUMA560Plant (extracted FMU folders) in the project's closed loop,
  * sequential order (riapc/fmi/master.py): at t_k read the plant's q, qd, set them on the
  * controller, controller doStep(t_k, h), read tau, set it on the plant, plant doStep(t_k, h).
  * Value references come from each modelDescription.xml, by name.  No Python anywhere: the test
  * runs it under `env -i` and it reports whether libpython is mapped into the process.
+ * Built for Linux it loads binaries/linux64/<id>.so; built for Windows (mingw-w64:
+ * x86_64-w64-mingw32-gcc-posix ... -static) binaries/win64/<id>.dll, and the resource location
+ * it passes is file:///C:/... (under Wine file:///Z:/...), percent-encoded as a Windows host does.
  *
  *   fmi2_host CONTROLLER_DIR PLANT_DIR T_START T_STOP H OUT_CSV [c:NAME=VALUE | p:NAME=VALUE ...]
  *
@@ -16,7 +20,13 @@
  * Exit codes: 0 ok, 1 usage or setup error, 2 an FMI call failed, 3 reset not reproducible.
  */
 #define _GNU_SOURCE
+#ifdef _WIN32
+#include <windows.h>
+#include <psapi.h>
+#else
 #include <dlfcn.h>
+#endif
+#include <ctype.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -43,7 +53,11 @@ typedef struct {
   Var vars[MAXV];
   int nvars;
   char* xml; /* the model description (its TypeDefinitions name the enumeration items) */
+#ifdef _WIN32
+  HMODULE lib;
+#else
   void* lib;
+#endif
   fmi2Component c;
   fmi2InstantiateTYPE* instantiate;
   fmi2FreeInstanceTYPE* free_instance;
@@ -161,20 +175,48 @@ static int vector_vrs(const Fmu* f, const char* base, fmi2ValueReference* out) {
   }
 }
 
+#ifdef _WIN32
+#define PLATFORM "win64"
+#define SUFFIX ".dll"
+#define LOOKUP(lib, name) ((void*)GetProcAddress(lib, name))
+#else
+#define PLATFORM "linux64"
+#define SUFFIX ".so"
+#define LOOKUP(lib, name) dlsym(lib, name)
+#endif
+
 #define SYM(field, name)                                                          \
   do {                                                                            \
-    *(void**)(&f->field) = dlsym(f->lib, name);                                   \
+    *(void**)(&f->field) = LOOKUP(f->lib, name);                                  \
     if (!f->field) { fprintf(stderr, "%s: %s missing\n", f->label, name); return 0; } \
   } while (0)
 
 static fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
 
+/* file: URI of the folder dir (a Linux path, or C:/... or C:\... on Windows): RFC 8089, as hosts write
+ * it: '\' -> '/', every byte but unreserved ones, '/' and the drive's ':' percent-encoded. */
+static void file_uri(const char* dir, char* out, size_t size) {
+  size_t k = (size_t)snprintf(out, size, "file://%s", dir[0] == '/' ? "" : "/");
+  for (const unsigned char* p = (const unsigned char*)dir; *p && k + 4 < size; ++p) {
+    const int keep = isalnum(*p) || strchr("-._~/", *p) || (*p == ':' && p == (const unsigned char*)dir + 1);
+    if (*p == '\\') out[k++] = '/';
+    else if (keep) out[k++] = (char)*p;
+    else k += (size_t)snprintf(out + k, size - k, "%%%02X", *p);
+  }
+  out[k] = '\0';
+}
+
 static int load(Fmu* f) {
   if (!read_description(f)) return 0;
   char path[4400];
-  snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", f->dir, f->id);
+  snprintf(path, sizeof path, "%s/binaries/" PLATFORM "/%s" SUFFIX, f->dir, f->id);
+#ifdef _WIN32
+  f->lib = LoadLibraryA(path);
+  if (!f->lib) { fprintf(stderr, "%s: LoadLibrary %s: error %lu\n", f->label, path, (unsigned long)GetLastError()); return 0; }
+#else
   f->lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
   if (!f->lib) { fprintf(stderr, "%s: dlopen: %s\n", f->label, dlerror()); return 0; }
+#endif
   SYM(instantiate, "fmi2Instantiate");
   SYM(free_instance, "fmi2FreeInstance");
   SYM(setup, "fmi2SetupExperiment");
@@ -188,8 +230,9 @@ static int load(Fmu* f) {
   SYM(set_boolean, "fmi2SetBoolean");
   SYM(set_string, "fmi2SetString");
   SYM(do_step, "fmi2DoStep");
-  char uri[4200];
-  snprintf(uri, sizeof uri, "file://%s/resources", f->dir);
+  char dir[4200], uri[13000];
+  snprintf(dir, sizeof dir, "%s/resources", f->dir);
+  file_uri(dir, uri, sizeof uri);
   f->c = f->instantiate(f->label, fmi2CoSimulation, f->guid, uri, &callbacks, fmi2False, fmi2False);
   if (!f->c) { fprintf(stderr, "%s: fmi2Instantiate failed\n", f->label); return 0; }
   return 1;
@@ -215,9 +258,8 @@ static int set_param(Fmu* f, const char* assignment) {
     int n = vector_vrs(f, name, vr);
     if (n == 0) { fprintf(stderr, "%s: no variable %s\n", f->label, name); return 0; }
     fmi2Real x[MAXV];
-    char* save = NULL;
     int k = 0;
-    for (char* tok = strtok_r(value, ",", &save); tok && k < n; tok = strtok_r(NULL, ",", &save)) x[k++] = strtod(tok, NULL);
+    for (char* tok = value; tok && k < n; tok = strchr(tok, ',') ? strchr(tok, ',') + 1 : NULL) x[k++] = strtod(tok, NULL);
     if (k != n) { fprintf(stderr, "%s: %s needs %d values\n", f->label, name, n); return 0; }
     CHECK(f->set_real(f->c, vr, (size_t)n, x), name);
     return 1;
@@ -245,9 +287,16 @@ static int set_param(Fmu* f, const char* assignment) {
 }
 
 static double now(void) {
+#ifdef _WIN32
+  LARGE_INTEGER c, f;
+  QueryPerformanceCounter(&c);
+  QueryPerformanceFrequency(&f);
+  return (double)c.QuadPart / (double)f.QuadPart;
+#else
   struct timespec ts;
   clock_gettime(CLOCK_MONOTONIC, &ts);
   return ts.tv_sec + 1e-9 * ts.tv_nsec;
+#endif
 }
 
 typedef struct {
@@ -296,6 +345,22 @@ static int run(Fmu* c, Fmu* p, const Wiring* w, double t0, double h, long steps,
   return 1;
 }
 
+#ifdef _WIN32
+/* Any module of the process whose name holds "python" (python3.dll, python311.dll...). */
+static int libpython_mapped(void) {
+  HMODULE mods[1024];
+  DWORD bytes = 0;
+  if (!K32EnumProcessModules(GetCurrentProcess(), mods, sizeof mods, &bytes)) return 0;
+  for (DWORD i = 0; i < bytes / sizeof(HMODULE) && i < 1024; ++i) {
+    char name[MAX_PATH];
+    if (K32GetModuleBaseNameA(GetCurrentProcess(), mods[i], name, sizeof name)) {
+      for (char* c = name; *c; ++c) *c = (char)tolower((unsigned char)*c);
+      if (strstr(name, "python")) return 1;
+    }
+  }
+  return 0;
+}
+#else
 /* Line by line: /proc files report size 0 to fseek/ftell, so slurp() would read nothing. */
 static int libpython_mapped(void) {
   FILE* f = fopen("/proc/self/maps", "r");
@@ -306,6 +371,7 @@ static int libpython_mapped(void) {
   fclose(f);
   return yes;
 }
+#endif
 
 int main(int argc, char** argv) {
   if (argc < 7) {
@@ -351,8 +417,13 @@ int main(int argc, char** argv) {
   const int py = libpython_mapped();
   c.free_instance(c.c);
   p.free_instance(p.c);
+#ifdef _WIN32
+  FreeLibrary(c.lib);
+  FreeLibrary(p.lib);
+#else
   dlclose(c.lib);
   dlclose(p.lib);
+#endif
   free(out1);
   free(out2);
   printf("steps %ld wall_s %.6f sim_s %.6f wall_per_sim %.6g controller_us %.2f plant_us %.2f libpython %s\n", steps, wall,
