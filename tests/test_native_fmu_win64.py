@@ -84,16 +84,28 @@ def two_platform(win64_bins: Path, tmp_path_factory: pytest.TempPathFactory) -> 
     return native_build.build_all(tmp_path_factory.mktemp("dist2"), platforms=("linux64", "win64"), win64_dir=win64_bins)
 
 
-def test_two_platform_fmus_carry_both_and_validate(two_platform: tuple[Path, Path]) -> None:
+def test_two_platform_fmus_carry_both_and_pass_the_checkers(two_platform: tuple[Path, Path]) -> None:
+    """One FMU per model with both platforms; fmpy.validate and fmutool -check report nothing (issue 20 item 5)."""
+    import warnings
+
     import fmpy
+    from fmpy.validation import validate_fmu
+    from test_fmu_tools import _levels, _tool  # the checks of the linux64-only FMUs
 
     for fmu, ident in zip(two_platform, ("RIAPCController", "PUMA560Plant")):
         with zipfile.ZipFile(fmu) as z:
             names = set(z.namelist())
         assert {f"binaries/linux64/{ident}.so", f"binaries/win64/{ident}.dll"} <= names
         assert [n for n in names if n.startswith("binaries/win64/")] == [f"binaries/win64/{ident}.dll"]
-        assert fmpy.validate_fmu(str(fmu)) == []
         assert set(fmpy.supported_platforms(str(fmu))) >= {"linux64", "win64"}
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            assert validate_fmu(str(fmu)) == []
+        assert [str(w.message) for w in caught] == []
+        proc = subprocess.run([_tool("fmutool"), "-input", str(fmu), "-check"], capture_output=True, text=True, timeout=120)
+        out = proc.stdout + proc.stderr
+        assert proc.returncode == 0 and {level for level, _ in _levels(out)} == {"INFO"}, out
+        assert "No semantic error" in out and "compliant with FMI-2.0" in out, out
 
 
 def _extract(fmu: Path, dest: Path) -> Path:
