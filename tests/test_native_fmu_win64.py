@@ -242,3 +242,27 @@ def test_resource_locations_percent_decoded(native: tuple[Path, Path], tmp_path:
                         ("file://" + res.replace(" ", "%20"), b"cannot be opened")):  # fmt: skip
         ok, got = _instantiate(so, guid, loc.encode())
         assert not ok and got and needle in got[-1], (loc, got)
+
+
+def test_sources_and_build_folder_of_an_installed_package(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """Imported from site-packages: the sources shipped as riapc/_native_src, the build folder in the user cache."""
+    pkg = tmp_path / "site-packages" / "riapc"
+    (pkg / "_native_src" / "fmu" / "cross").mkdir(parents=True)
+    (pkg / "_native_src" / "fmu" / "cross" / "CMakeLists.txt").write_text("")
+    monkeypatch.setattr(cross_build, "_PKG", pkg)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    monkeypatch.delenv("RIAPC_CROSS_BUILD_DIR", raising=False)
+    assert cross_build.sources_dir() == pkg / "_native_src"
+    b = cross_build.default_build_dir()
+    assert b.parent == tmp_path / "cache" / "riapc" and re.fullmatch(r"cross-win64-[0-9a-f]{16}", b.name)
+    monkeypatch.setenv("RIAPC_CROSS_BUILD_DIR", str(tmp_path / "mine"))
+    assert cross_build.default_build_dir() == tmp_path / "mine"
+
+
+def test_the_package_ships_the_sources() -> None:
+    from riapc.installed import compiled_path
+
+    shipped = compiled_path("_native_src")  # what `pip install .` put into site-packages (native/fmu/CMakeLists.txt)
+    if shipped is None:
+        pytest.skip("riapc/_native_src not installed (a riapc installed before issue 20)")
+    assert (shipped / "fmu" / "cross" / "mingw-w64-x86_64.cmake").is_file() and (shipped / "src" / "linearizer.cpp").is_file()
