@@ -10,6 +10,7 @@ exactly what our Jacobi master computes, which starts from the outputs after ini
 
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -118,7 +119,11 @@ def test_enumerations_in_the_model_description_and_by_setinteger(request: pytest
     for fmu in (cf, pf):
         assert validate_fmu(str(fmu)) == []
     md = description.read(cf)
-    assert md.by_name["interpolation"].items == tuple((i.name, i.value) for i in interfaces.CONTROLLER["interpolation"].items)
+    # the native core serves lm only (schema native=("lm",)): its FMU declares that item, with the same value
+    served = ("lm",) if kind == "native" else ("lm", "lt", "lmt", "lmt_qp")
+    assert md.by_name["interpolation"].items == tuple(
+        (i.name, i.value) for i in interfaces.CONTROLLER["interpolation"].items if i.name in served)
+    assert md.by_name["interpolation"].items[0] == ("lm", 1)
     assert {v.name for v in md.variables if v.type == "Enumeration"} == {
         v.name for v in interfaces.CONTROLLER if v.items is not None}
     assert description.read(pf).by_name["dist_kind"].items[2] == ("torque_pulse", 3)
@@ -156,6 +161,10 @@ def test_integers_for_a_host_without_enumerations(native: tuple[Path, Path], tmp
     lq = interfaces.CONTROLLER["controller"].item_value("lq")
     assert md.by_name["controller"].type == "Integer" and "[lq = 1, lq_robust = 2, iapc = 3, riapc = 4]" in (
         md.by_name["controller"].description)
+    assert md.guid != description.read(native[0]).guid  # another description: another GUID
+    with zipfile.ZipFile(pair[0]) as z:
+        page = z.read("documentation/index.html").decode()
+    assert "<td>interpolation</td><td>parameter</td><td>fixed</td><td>Integer</td>" in page and "Enumeration" not in page
     line = "    ex.real_initial_value(pi, vr[pi][name], float(value))\n"
     assert line in LIBCOSIM_RUNNER
     runner = LIBCOSIM_RUNNER.replace(line, "    if name.startswith('c:'):\n        ex.integer_initial_value(ci, vr[ci][name[2:]], int(value))\n"

@@ -170,7 +170,7 @@ def test_bad_parameters_error_by_name_then_fixable(native: tuple[Path, Path]) ->
         ("c", {"epsilon": float("nan")}, "epsilon"),
         ("c", {"sample_time": 0.002}, "sample_time"),
         ("c", {"discretization": 3}, "discretization = 3: expected one of euler (1), zoh (2)"),
-        ("c", {"interpolation": "lmt"}, "interpolation"),  # the numpy core's (the native core implements lm only)
+        ("c", {"interpolation": 3}, "interpolation = 3: expected one of lm (1)"),  # lmt: the numpy core's, not an item here
         ("p", {"mass_scale": 1e6}, "mass_scale"),
         ("p", {"payload_mass": -1.0}, "payload_mass"),
         ("p", {"substeps": 10**6}, "substeps"),

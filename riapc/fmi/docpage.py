@@ -21,6 +21,7 @@ import html
 import importlib.metadata
 import io
 import re
+import sys
 from typing import Any, Sequence
 
 from riapc.errors import FmuBuildError, FmuError
@@ -94,18 +95,26 @@ _WHAT = {
         "<code>controller</code>) for the PUMA-560. Each communication step <code>fmi2DoStep(t_k, h)</code> "
         "reads the measured joint state, computes the computed torque along the built-in pick-and-place "
         "reference plus the interpolation MPC's feedback (α by the LP (11)) and, for RIAPC, the robust term "
-        "(12) with its adaptive bound ρ, and outputs τ_k. The step must equal <code>sample_time</code>."),
+        "(12) with its adaptive bound ρ, and outputs τ_k (with <code>reference_source</code> = inputs: along the "
+        "reference of the inputs <code>q_ref</code>, <code>qd_ref</code>, <code>qdd_ref</code> instead). "
+        "The step must equal <code>sample_time</code>."),
     "plant": (
         "PUMA560Plant: the rigid-body arm (Pinocchio's ABA integrated by RK4 under a zero-order hold on the "
         "torque), with torque saturation, optional joint friction, the section-6 parametric uncertainty "
         "(payload, mass and length factors) and two scheduled disturbance events."),
 }
 _HOW = {
-    True: "No Python inside: the C++ core, compiled for {platforms}; it reads the arm, the settings and the "
-          "reference from <code>resources/</code>.",
-    False: "Built with pythonfmu {pythonfmu} (platform {platforms}): the <code>riapc</code> package in "
-           "<code>resources/</code> runs in the host's Python 3.11, which needs the packages of "
+    True: "No Python inside: the C++ core, compiled for {platforms}; it reads {reads} from <code>resources/</code>.",
+    False: "Built with pythonfmu {pythonfmu} (platform {platforms}) under Python {python}: the <code>riapc</code> "
+           "package in <code>resources/</code> runs in the host's Python (riapc needs Python >= 3.10), which "
+           "needs the packages of "
            "<code>resources/requirements.txt</code> (<code>pythonfmu deploy -f {model}.fmu</code>).",
+}
+#: What the native FMU of each kind reads from ``resources/`` (riapc.fmi.native_build.resources).
+_READS = {
+    "controller": "the arm (<code>model.txt</code>), the settings, the reference and its variables",
+    "plant": "the arm (<code>model.txt</code>), the plant's tables (<code>plant.txt</code>) and its variables "
+             "(<code>variables.txt</code>)",
 }
 _EXAMPLE = {
     "controller": """from fmpy import simulate_fmu
@@ -121,7 +130,7 @@ print(res["tau[2]"][-1])""",
     "plant": """from fmpy import simulate_fmu
 res = simulate_fmu("{model}.fmu", stop_time=0.1, step_size=0.001, output_interval=0.001,
                    start_values={{"payload_mass": 2.0}}, output=["q[2]", "ee_pos[3]"])
-print(res["q[2]"][-1])  # no torque: the arm falls under gravity""",
+print(res["q[2]"][-1])  # tau starts at the controller's initial torque: the arm holds its pose""",
 }
 
 _STYLE = """body { font-family: Helvetica, Arial, sans-serif; margin: 2em; }
@@ -197,14 +206,14 @@ def _range(var: Var) -> str:
     return f"{left}{'-∞' if lo is None else f'{lo:g}'}, {'∞' if hi is None else f'{hi:g}'}]"
 
 
-def _variable_rows(table: Interface, n: int, kind: str) -> list[str]:
+def _variable_rows(table: Interface, n: int, kind: str, enumerations: bool = True) -> list[str]:
     rows = []
     for var in table:
         name = var.name if not var.is_vector else f"{var.name}[1..{var.length(n)}]"
         unit = var.unit or ("-" if var.type == "Real" else "")
         if var.display_unit:
             unit += f" ({var.display_unit})"
-        typ = "Enumeration" if var.items is not None else var.type  # as modelDescription.xml declares it
+        typ = "Enumeration" if var.items is not None and enumerations else var.type  # as modelDescription.xml declares it
         cells = [name, var.causality, var.fmi_variability or "continuous", typ, _start(var, n), unit, _range(var),
                  var.description, paper_ref(var, kind)]  # fmt: skip
         rows.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in cells) + "</tr>")
@@ -229,7 +238,7 @@ def _wiring(n: int) -> str:
 
 
 def index_html(table: Interface, n: int, *, native: bool, platforms: Sequence[str] = ("linux64",),
-               kind: str | None = None) -> str:  # fmt: skip
+               kind: str | None = None, enumerations: bool = True) -> str:  # fmt: skip
     """``documentation/index.html`` of the FMU of ``table`` for ``n`` joints.
 
     Parameters
@@ -244,6 +253,8 @@ def index_html(table: Interface, n: int, *, native: bool, platforms: Sequence[st
         The ``binaries/`` platforms the FMU ships.
     kind : {"controller", "plant"}, optional
         Default: by the table's model name.
+    enumerations : bool
+        False: the build declares its enumerations as Integers (the Type column says so).
     """
     kind = kind_of(table, kind)
     model = table.model_name
@@ -264,13 +275,14 @@ def index_html(table: Interface, n: int, *, native: bool, platforms: Sequence[st
         f"<h1>{esc(model)}</h1>",
         f"<p>{_WHAT[kind]}</p>",
         f"<p>FMI 2.0 Co-Simulation, {'native' if native else 'pythonfmu'} build. "
-        + _HOW[native].format(platforms=esc(plat), model=esc(model), pythonfmu=esc(_version("pythonfmu"))) + "</p>",
+        + _HOW[native].format(platforms=esc(plat), model=esc(model), pythonfmu=esc(_version("pythonfmu")),
+                             python=f"{sys.version_info[0]}.{sys.version_info[1]}", reads=_READS[kind]) + "</p>",
         "<h2>Variables</h2>",
         f"<p>Vectors hold one element per joint (n = {n}) or per axis (x, y, z). Parameters are read at "
         "<code>fmi2ExitInitializationMode</code>; a value outside its range is refused there, naming the "
         "variable. The paper column names the symbol and equation of the paper each variable stands for.</p>",
         "<table>", "<thead><tr>" + "".join(f"<th>{h}</th>" for h in header) + "</tr></thead>", "<tbody>",
-        *_variable_rows(table, n, kind), "</tbody>", "</table>",
+        *_variable_rows(table, n, kind, enumerations), "</tbody>", "</table>",
         "<h2>Wiring the pair</h2>", _wiring(n),
         "<h2>A minimal fmpy example</h2>", f"<pre><code>{esc(example)}</code></pre>",
         "<p>More (the closed loop with fmpy's FMU classes, a parameter sweep, the SSP in OSP libcosim): "
@@ -321,12 +333,12 @@ def model_png(kind: str) -> bytes:
 
 
 def documentation_files(table: Interface, n: int, *, native: bool, platforms: Sequence[str] = ("linux64",),
-                        kind: str | None = None) -> dict[str, bytes]:  # fmt: skip
+                        kind: str | None = None, enumerations: bool = True) -> dict[str, bytes]:  # fmt: skip
     """The archive members ``model.png``, ``documentation/index.html`` and ``documentation/model.png``.
 
     Parameters are those of :func:`index_html`.
     """
     kind = kind_of(table, kind)
     png = model_png(kind)
-    page = index_html(table, n, native=native, platforms=platforms, kind=kind).encode("utf-8")
+    page = index_html(table, n, native=native, platforms=platforms, kind=kind, enumerations=enumerations).encode("utf-8")
     return {"model.png": png, "documentation/index.html": page, "documentation/model.png": png}

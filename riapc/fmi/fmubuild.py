@@ -173,12 +173,12 @@ def build(script: Path, out_dir: Path, extra_files: Iterable[Path] = (), interfa
         xml = description.read_xml(fmu)
     except FmuError as exc:
         raise FmuBuildError(str(exc)) from exc
-    completed = complete_from_interface(xml, interface, enumerations)
+    completed = complete_from_interface(xml, interface, enumerations)  # pythonfmu's GUID is a new uuid1 per build
     md = description.read(completed)
     table = interface if interface is not None else interfaces.by_model_name(md.model_name)
     n = max((len(md.names(v.name)) for v in table if v.size == interfaces.JOINTS), default=0)
     platform = run_platform()
     members = {"modelDescription.xml": completed,
-               **docpage.documentation_files(table, n, native=False, platforms=(platform,))}
+               **docpage.documentation_files(table, n, native=False, platforms=(platform,), enumerations=enumerations)}
     _repack(fmu, members, platform)
     return fmu

@@ -39,6 +39,7 @@ import numpy as np
 from riapc.errors import FmuBuildError
 from riapc.fmi import cross_build, docpage, fmubuild, interfaces
 from riapc.fmi.interfaces import Interface
+from riapc.fmi.variables import native_variables
 from riapc.installed import compiled_path
 from riapc.report.atomic import atomic_file
 
@@ -280,6 +281,7 @@ def build(
         # the FMU's default sample_time is the one its reference is sampled at
         table = dataclasses.replace(table, variables=tuple(
             dataclasses.replace(v, start=float(sample_time)) if v.name == "sample_time" else v for v in table))  # fmt: skip
+    table = native_variables(table)  # an enumeration declares only the items the C++ core serves (interpolation: lm)
     binary = {v: k for k, v in _KIND.items()}[kind]  # the binary of that kind, zipped as <modelIdentifier>.so / .dll
     zipped: list[tuple[str, bytes]] = []  # (path in the FMU, bytes)
     if "linux64" in platforms:
@@ -300,9 +302,11 @@ def build(
     files = resources(table, robot, sample_time, reference, kind)
     h = float(interfaces.CONTROLLER["sample_time"].start_values(n)[0] if sample_time is None else sample_time)
     blobs = [b for _, b in zipped] + [files[k].encode() for k in sorted(files)]
-    guid = _guid(table, blobs + [variables_text(table, n, "{}", kind).encode()])
+    stop = interfaces.default_stop_time()
+    guid = _guid(table, blobs + [variables_text(table, n, "{}", kind).encode(),
+                                 model_description(table, n, "{}", stop, h, kind, enumerations)])  # the description too
     files["variables.txt"] = variables_text(table, n, guid, kind)
-    xml = model_description(table, n, guid, interfaces.default_stop_time(), h, kind, enumerations)
+    xml = model_description(table, n, guid, stop, h, kind, enumerations)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     fmu = out / f"{table.model_name}.fmu"
@@ -315,7 +319,8 @@ def build(
         for name in sorted(files):
             z.writestr(f"resources/{name}", files[name])
         platforms = sorted({name.split("/")[1] for name in z.namelist() if name.startswith("binaries/")})
-        for name, data in docpage.documentation_files(table, n, native=True, platforms=platforms, kind=kind).items():
+        for name, data in docpage.documentation_files(table, n, native=True, platforms=platforms, kind=kind,
+                                                       enumerations=enumerations).items():
             z.writestr(name, data)  # documentation/index.html, model.png (riapc.fmi.docpage)
     return fmu
 

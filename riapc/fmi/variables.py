@@ -15,7 +15,7 @@ from riapc.control import schema
 from riapc.control.settings import ControllerSettings
 from riapc.errors import FmuError
 
-__all__ = ["JOINTS", "TYPES", "Item", "Var", "Interface", "base_name", "enumeration", "settings_variables"]
+__all__ = ["JOINTS", "TYPES", "Item", "Var", "Interface", "base_name", "enumeration", "native_variables", "settings_variables"]
 
 #: ``size`` of a per-joint vector variable.
 JOINTS = "joints"
@@ -372,4 +372,24 @@ def settings_variables(table: Interface, cls: type = ControllerSettings) -> Inte
                            s.unit if s.unit in _FMI_UNITS and kind == "Real" else None, low=s.low, high=s.high,
                            low_open=s.low_open, choices=None if enum else s.choices,
                            items=enumeration(s.choices) if enum else None))
+    return dataclasses.replace(table, variables=tuple(out))
+
+
+def native_variables(table: Interface, cls: type = ControllerSettings) -> Interface:
+    """``table`` with each ``settings.<field>`` enumeration cut to the items the native core serves.
+
+    A schema field with ``native=(...)`` (the values the C++ core implements) keeps only those items,
+    with their values unchanged (an item has the same value in the native and the pythonfmu FMU:
+    ``lm`` = 1 in both); the others are left as they are.
+    """
+    fields = {s.name: s for s in schema.schema(cls)}
+    out = []
+    for v in table.variables:
+        s = fields.get(v.feeds[len("settings."):]) if v.feeds.startswith("settings.") else None
+        if s is not None and v.items is not None and isinstance(s.native, tuple):
+            items = tuple(i for i in v.items if i.name in s.native)
+            if not items:
+                raise FmuError(f"{v.name}: the native core serves none of its items {v.items_text()}")
+            v = dataclasses.replace(v, items=items)
+        out.append(v)
     return dataclasses.replace(table, variables=tuple(out))
