@@ -130,7 +130,8 @@ print(res["tau[2]"][-1])""",
     "plant": """from fmpy import simulate_fmu
 res = simulate_fmu("{model}.fmu", stop_time=0.1, step_size=0.001, output_interval=0.001,
                    start_values={{"payload_mass": 2.0}}, output=["q[2]", "ee_pos[3]"])
-print(res["q[2]"][-1])  # tau starts at the controller's initial torque: the arm holds its pose""",
+print(res["q[2]"][-1])  # tau starts at the controller's initial torque (no payload):
+# the arm about holds its pose, the 2 kg payload sags q[2] by ~1 mrad in 0.1 s""",
 }
 
 _STYLE = """body { font-family: Helvetica, Arial, sans-serif; margin: 2em; }
