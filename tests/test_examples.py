@@ -81,15 +81,20 @@ def test_closed_loop_and_the_controller_alone(native: tuple[Path, Path], dist: P
 
 
 def test_sweep_horizon(native: tuple[Path, Path], dist: Path, tmp_path: Path) -> None:
-    """sweep_horizon.py: one row per horizon, each the counts and peaks of riapc's master on the same run."""
+    """sweep_horizon.py: one row per horizon, each the counts, sum of alpha and peak of riapc's master on the same
+    run; the horizon changes the run (the torque pulse pushes the arm towards the tight x~max within it)."""
     _run("sweep_horizon.py", tmp_path, dist)
     header, rows = _csv(tmp_path / "sweep_horizon.csv")
-    assert header[0] == "horizon" and rows[:, 0].tolist() == [5, 10, 20]
-    plant = {"dist_kind": "sensor_offset", "dist1_size": [0.0, 0.2, 0.2, 0.0, 0.0, 0.0], "dist_duration": 0.5}
+    assert header[0] == "horizon" and rows[:, 0].tolist() == [1, 5, 20]
+    from riapc.fmi import interfaces
+
+    plant = {"dist_kind": "torque_pulse", "dist1_size": [0.0, 60.0, 30.0, 0.0, 0.0, 0.0], "dist_duration": 0.05}
+    dq_max = list(interfaces.CONTROLLER["dq_max"].start_values(6))
     for row in rows:
-        tr = _master(native, "sequential", {"horizon": int(row[0])}, plant)
-        assert row[1:].tolist() == [(~tr.feasible).sum(), tr.saturated.sum(), tr.alpha.max(), np.abs(tr.tau[:, 1]).max()]
-    assert rows[:, 3].max() > 0  # the sensor offset makes the LP interpolate
+        tr = _master(native, "sequential", {"horizon": int(row[0]), "dq_max": [0.05] * 3 + dq_max[3:]}, plant)
+        # alpha summed in step order as the script does, so the same floats give the same sum
+        assert row[1:].tolist() == [(~tr.feasible).sum(), tr.saturated.sum(), sum(tr.alpha.tolist()), np.abs(tr.tau[:, 1]).max()]
+    assert len(set(rows[:, 3])) == 3  # each horizon its own run (measured over 0-5 s: 182.5, 122.6, 111.5)
 
 
 def test_ssp_in_libcosim(native: tuple[Path, Path], dist: Path, tmp_path: Path) -> None:
