@@ -117,7 +117,7 @@ def test_set_and_get_that_a_host_must_not_do(fmu):
         ("setReal on vr 2**32-1", lambda: inst._call("fmi2SetReal", f.setReal, [2**32 - 1], [1.0]), "unknown"),
         ("setReal of an input and an output", lambda: inst._call(
             "fmi2SetReal", f.setReal, [inp.value_reference, out.value_reference], [0.5, 1.0]), "is an output"),
-        ("setInteger on a Real", lambda: inst._call("fmi2SetInteger", f.setInteger, [par.value_reference], [1]), "not a Integer"),
+        ("setInteger on a Real", lambda: inst._call("fmi2SetInteger", f.setInteger, [par.value_reference], [1]), "is a Real, not an Integer"),
         ("setBoolean on a Real", lambda: inst._call("fmi2SetBoolean", f.setBoolean, [inp.value_reference], [True]), "not a Boolean"),
         ("setString on a Boolean", lambda: inst._call("fmi2SetString", f.setString, [boolean.value_reference], ["x"]), "not a String"),
         ("a fixed parameter after initialisation", lambda: inst._call("fmi2SetReal", f.setReal, [par.value_reference], [1.0]),

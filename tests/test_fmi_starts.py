@@ -87,6 +87,21 @@ def test_jacobi_master_from_the_start_values_is_our_run(request: pytest.FixtureR
     assert kick > 1e-6  # the issue's bound: starting at 0.0 kicks the loop beyond it (measured 1e-4..1e-3 rad)
 
 
+@pytest.mark.parametrize("kind", ["native", "pythonfmu"])
+def test_reference_inputs_start_at_the_references_first_sample(request: pytest.FixtureRequest, kind: str) -> None:
+    """``q_ref``, ``qd_ref``, ``qdd_ref`` (read with ``reference_source = inputs``) start at the built-in
+    reference's first sample, as ``q``/``qd`` do: declared so and held so by the FMU after initialisation."""
+    cf, _ = _pair(request, kind)
+    ref = trajectory.default_reference()
+    with FmuInstance(cf, "c") as c:
+        for base, first in (("q_ref", ref.q[0]), ("qd_ref", ref.qd[0]), ("qdd_ref", ref.qdd[0])):
+            assert np.array_equal(_starts(c, base), first), base
+        c.initialize(0.0)
+        for base, first in (("q_ref", ref.q[0]), ("qd_ref", ref.qd[0]), ("qdd_ref", ref.qdd[0])):
+            assert np.array_equal(c.get(base), first), base
+    assert np.abs(ref.q[0]).max() > 1.0  # not the old start 0 (1.40 rad at joint 2)
+
+
 # ---------------------------------------------------------------------------------------- enumerations
 def test_enumerations_come_from_the_catalogue_and_the_schema() -> None:
     """Every parameter with a fixed set of values is an enumeration whose items are the catalogue's FMU

@@ -153,7 +153,7 @@ def test_wrong_calls_return_error_naming_the_call(native: tuple[Path, Path]) -> 
         val = (ctypes.c_double * 1)(0.0)
         assert _raw_status(c, "fmi2SetReal", vr, 1, val) == ERROR and "99999" in _last(c)
         horizon = (ctypes.c_uint * 1)(c.variables["horizon"].value_reference)
-        assert _raw_status(c, "fmi2GetReal", horizon, 1, val) == ERROR and "horizon" in _last(c) and "Integer" in _last(c)
+        assert _raw_status(c, "fmi2GetReal", horizon, 1, val) == ERROR and "horizon" in _last(c) and "is an Integer, not a Real" in _last(c)
         assert _raw_status(c, "fmi2SetupExperiment", 0, ctypes.c_double(0.0), ctypes.c_double(0.0), 0, ctypes.c_double(0.0)) == ERROR
         c.do_step(0.0, H)  # still usable
         bad = (ctypes.c_char * 16)(*b"not a state 1234")

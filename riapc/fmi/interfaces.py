@@ -112,22 +112,24 @@ _FALLBACK_DIST_TIMES = (4.8, 16.0)
 
 
 @functools.lru_cache(maxsize=1)
-def _reference_start() -> tuple[tuple[float, ...], tuple[float, ...], float, tuple[float, ...]]:
-    """``(q0, qd0, duration, tau0)`` of the built-in pick-and-place (fallbacks if it cannot be computed).
+def _reference_start() -> tuple[tuple[float, ...], tuple[float, ...], float, tuple[float, ...], tuple[float, ...]]:
+    """``(q0, qd0, duration, tau0, qdd0)`` of the built-in pick-and-place (fallbacks if it cannot be computed).
 
     ``tau0`` is the nominal torque of the first sample: what the controller FMU outputs after
     initialisation at ``t = 0`` (both kinds: ``reference.tau[reference.index(t_start)]``), hence the
     start of the plant's ``tau`` input, as ``q0``/``qd0`` are the starts of the controller's
-    ``q``/``qd`` inputs and of the plant's ``q_start``/``qd_start``.
+    ``q``/``qd`` inputs and of the plant's ``q_start``/``qd_start``; ``q0``, ``qd0``, ``qdd0`` are
+    also the starts of ``q_ref``, ``qd_ref``, ``qdd_ref`` (read with ``reference_source = inputs``).
     """
     try:
         from riapc.model import trajectory
 
         ref = trajectory.default_reference("puma560")
         return (tuple(map(float, ref.q[0])), tuple(map(float, ref.qd[0])), float(ref.duration),
-                tuple(map(float, ref.tau[0])))  # fmt: skip
+                tuple(map(float, ref.tau[0])), tuple(map(float, ref.qdd[0])))  # fmt: skip
     except (ImportError, AttributeError, ValueError, RuntimeError):
-        return _FALLBACK_Q0, (0.0,) * len(_FALLBACK_Q0), _FALLBACK_STOP, (0.0,) * len(_FALLBACK_Q0)
+        zeros = (0.0,) * len(_FALLBACK_Q0)
+        return _FALLBACK_Q0, zeros, _FALLBACK_STOP, zeros, zeros
 
 
 def _q0(n: int) -> tuple[float, ...]:
@@ -140,6 +142,10 @@ def _qd0(n: int) -> tuple[float, ...]:
 
 def _tau0(n: int) -> tuple[float, ...]:
     return _reference_start()[3]
+
+
+def _qdd0(n: int) -> tuple[float, ...]:
+    return _reference_start()[4]
 
 
 def default_stop_time() -> float:
@@ -170,11 +176,11 @@ CONTROLLER = Interface(
         Var("q", _IN, _R, "measured joint position", "step.q", JOINTS, "rad", "deg", start=_q0, high=Q_SCALE),
         Var("qd", _IN, _R, "measured joint velocity", "step.qd", JOINTS, "rad/s", "deg/s", start=_qd0, high=QD_GARBAGE),
         Var("q_ref", _IN, _R, "external reference position (reference_source = 1)", "step.ref.q", JOINTS, "rad", "deg",
-            high=Q_SCALE),
+            start=_q0, high=Q_SCALE),
         Var("qd_ref", _IN, _R, "external reference velocity (reference_source = 1)", "step.ref.qd", JOINTS, "rad/s",
-            "deg/s", high=QD_GARBAGE),
+            "deg/s", start=_qd0, high=QD_GARBAGE),
         Var("qdd_ref", _IN, _R, "external reference acceleration (reference_source = 1)", "step.ref.qdd", JOINTS,
-            "rad/s2", "deg/s2", high=QDD_GARBAGE),
+            "rad/s2", "deg/s2", start=_qdd0, high=QDD_GARBAGE),
         Var("tau", _OUT, _R, "commanded joint torque tau_k, computed in doStep(t_k, h) from the inputs at t_k",
             "step.tau", JOINTS, "N.m", high=TAU_GARBAGE),  # an output past `high`: the step is discarded
         Var("alpha", _OUT, _R, "interpolation parameter alpha of eq. (8), in [0, 1] [-]", "info.alpha"),

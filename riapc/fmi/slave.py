@@ -40,6 +40,11 @@ from riapc.fmi.slave_state import (_CAST, _DEFAULT, _DTYPES, MAGIC, PHASES, STAT
 __all__ = ["PythonFmuApi", "InvalidState", "TableSlave", "STATE_FORMAT", "PHASES", "MAGIC", "encode_state", "decode_state"]
 
 
+def _a(type_: str) -> str:
+    """``"a Real"``, ``"an Integer"``: an FMI type with its article, for messages."""
+    return ("an " if type_[:1] in "AEIOU" else "a ") + type_
+
+
 class PythonFmuApi(NamedTuple):
     """The pythonfmu names the mixin needs (the adapter imports pythonfmu, riapc never does)."""
 
@@ -190,7 +195,7 @@ class TableSlave(StateMixin):
                 g = getters.get(vr) if isinstance(vr, int) else None
                 if g is None:
                     known = isinstance(vr, int) and 0 <= vr < len(self._spec)
-                    why = f"{self._spec[vr][0]} is a {self._spec[vr][1].type}, not a {type_}" if known else "unknown"
+                    why = f"{self._spec[vr][0]} is {_a(self._spec[vr][1].type)}, not {_a(type_)}" if known else "unknown"
                     self._refuse(f"fmi2Get{type_}", vr, why)
                     out.append(_DEFAULT[type_])
                 else:
@@ -213,7 +218,7 @@ class TableSlave(StateMixin):
                     return self._refuse(call, vr, "unknown")
                 name, var, arr, i = self._spec[vr]
                 if var.type != type_:
-                    return self._refuse(call, vr, f"{name} is a {var.type}, not a {type_}")
+                    return self._refuse(call, vr, f"{name} is {_a(var.type)}, not {_a(type_)}")
                 if var.causality == "output":
                     return self._refuse(call, vr, f"{name} is an output")
                 if self._phase == "terminated":

@@ -88,6 +88,9 @@ const char* type_name(Type t) {
   return "?";
 }
 
+// "a Real", "an Integer": the type with its article, for messages.
+std::string a_type(Type t) { return std::string(t == Type::Integer ? "an " : "a ") + type_name(t); }
+
 const char* const kCategories[] = {"logStatusWarning", "logStatusDiscard", "logStatusError", "logStatusFatal", "logAll"};
 
 /// Python's format(x, "g").
@@ -298,8 +301,8 @@ const ScalarVar* Slave::lookup(fmi2ValueReference vr, Type want, const char* cal
   }
   const ScalarVar* v = &vars_->vars[static_cast<std::size_t>(it->second)];
   if (v->type != want) {
-    st = fail(fmi2Error, std::string(call) + ": value reference " + std::to_string(vr) + " (" + v->name + ") is a " +
-                             type_name(v->type) + ", not a " + type_name(want));
+    st = fail(fmi2Error, std::string(call) + ": value reference " + std::to_string(vr) + " (" + v->name + ") is " +
+                             a_type(v->type) + ", not " + a_type(want));
     return nullptr;
   }
   return v;
