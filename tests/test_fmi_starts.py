@@ -102,6 +102,24 @@ def test_reference_inputs_start_at_the_references_first_sample(request: pytest.F
     assert np.abs(ref.q[0]).max() > 1.0  # not the old start 0 (1.40 rad at joint 2)
 
 
+@pytest.mark.parametrize("kind", ["native", "pythonfmu"])
+def test_no_output_depends_on_an_input_directly(request: pytest.FixtureRequest, kind: str) -> None:
+    """Both FMUs' outputs at a communication point are their state's (the plant's tau_applied, saturated: of the
+    step taken): ``<Outputs>`` declare ``dependencies=""``, and a new plant ``tau`` changes none before a step."""
+    from xml.etree import ElementTree as ET
+
+    for fmu in _pair(request, kind):
+        with zipfile.ZipFile(fmu) as z:
+            outs = ET.fromstring(z.read("modelDescription.xml")).find("ModelStructure/Outputs")
+        assert outs is not None and [u.get("dependencies") for u in outs] == [""] * len(outs), fmu.name
+    with FmuInstance(_pair(request, kind)[1], "p") as p:
+        p.initialize(0.0)
+        p.do_step(0.0, H)
+        before = {b: p.get(b) for b in ("q", "qd", "tau_applied", "saturated")}
+        p.set("tau", [50.0] * 6)
+        assert all(np.array_equal(p.get(b), before[b]) for b in before)
+
+
 # ---------------------------------------------------------------------------------------- enumerations
 def test_enumerations_come_from_the_catalogue_and_the_schema() -> None:
     """Every parameter with a fixed set of values is an enumeration whose items are the catalogue's FMU

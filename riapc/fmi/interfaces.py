@@ -267,6 +267,7 @@ PLANT = Interface(
         Var("dist_duration", _PAR, _R, "window of sensor_offset / torque_pulse events (>= 0)", "disturbance.duration",
             unit="s", low=0.0, high=TIME_SCALE),
     ),
+    direct_feedthrough=False,  # outputs after doStep: the state's (tau_applied, saturated: of the step taken)
 )  # fmt: skip
 
 #: Every table by model name.
