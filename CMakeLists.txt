@@ -27,6 +27,7 @@ find_package(Python 3.10 REQUIRED COMPONENTS Interpreter Development.Module)
 # hashes): the same requirements give the same paths and timestamps; other ones another copy.
 # auto (default): only for a temporary build environment (not for --no-build-isolation in a venv).
 set(RIAPC_STABLE_HEADERS "auto" CACHE STRING "Compile against content-keyed copies of nanobind and the cmeel headers in the build folder (auto, ON, OFF)")
+include("${CMAKE_CURRENT_SOURCE_DIR}/native/cmake/pinocchio_export.cmake")
 function(riapc_stage src name out)
   if(NOT RIAPC_STABLE_HEADERS)
     set(${out} "${src}" PARENT_SCOPE)
@@ -86,14 +87,7 @@ foreach(_f IN ITEMS "${_pin_targets}" "${_pin_lib}" "${_pin_header}")
     message(FATAL_ERROR "riapc._native: ${_f} is missing (the pin wheel ships it; reinstall pin)")
   endif()
 endforeach()
-file(STRINGS "${_pin_targets}" _pin_defs REGEX "INTERFACE_COMPILE_DEFINITIONS \"BOOST_MPL")
-string(REGEX REPLACE ".*INTERFACE_COMPILE_DEFINITIONS \"([^\"]*)\".*" "\\1" _pin_defs "${_pin_defs}")
-string(REPLACE "\\;" ";" _pin_defs "${_pin_defs}")
-if(NOT _pin_defs MATCHES "BOOST_MPL_LIMIT_LIST_SIZE")
-  message(FATAL_ERROR "riapc._native: could not read Pinocchio's compile definitions from ${_pin_targets}")
-endif()
-file(STRINGS "${_cmeel_prefix}/lib/cmake/pinocchio/pinocchioConfigVersion.cmake" _pin_version REGEX "set\\(PACKAGE_VERSION \"[0-9]")
-string(REGEX REPLACE ".*PACKAGE_VERSION \"([^\"]*)\".*" "\\1" pinocchio_VERSION "${_pin_version}")
+riapc_pinocchio_export("${_cmeel_prefix}" "riapc._native" _pin_defs pinocchio_VERSION)  # native/cmake/pinocchio_export.cmake
 riapc_stage("${_cmeel_prefix}/include" cmeel-include _cmeel_include)  # Pinocchio, Eigen, Boost headers
 if(NOT EXISTS "${_cmeel_include}/eigen3/Eigen/Core")
   message(FATAL_ERROR "riapc._native: ${_cmeel_include}/eigen3/Eigen/Core is missing (the cmeel-eigen wheel)")

@@ -32,15 +32,9 @@ foreach(_f IN ITEMS "${_inc}/pinocchio/algorithm/aba-derivatives.hpp" "${_inc}/e
     message(FATAL_ERROR "riapc cross build: ${_f} is missing (RIAPC_CMEEL_PREFIX must be the site-packages/cmeel.prefix of the pin and cmeel-eigen wheels)")
   endif()
 endforeach()
-# The BOOST_MPL_* limits Pinocchio's headers need, read from its export file (as the root CMakeLists.txt).
-file(STRINGS "${_pin_targets}" _pin_defs REGEX "INTERFACE_COMPILE_DEFINITIONS \"BOOST_MPL")
-string(REGEX REPLACE ".*INTERFACE_COMPILE_DEFINITIONS \"([^\"]*)\".*" "\\1" _pin_defs "${_pin_defs}")
-string(REPLACE "\\;" ";" _pin_defs "${_pin_defs}")
-if(NOT _pin_defs MATCHES "BOOST_MPL_LIMIT_LIST_SIZE")
-  message(FATAL_ERROR "riapc cross build: could not read Pinocchio's compile definitions from ${_pin_targets}")
-endif()
-file(STRINGS "${RIAPC_CMEEL_PREFIX}/lib/cmake/pinocchio/pinocchioConfigVersion.cmake" _pin_version REGEX "set\\(PACKAGE_VERSION \"[0-9]")
-string(REGEX REPLACE ".*PACKAGE_VERSION \"([^\"]*)\".*" "\\1" _pin_version "${_pin_version}")
+# The BOOST_MPL_* limits Pinocchio's headers need and its version (as the root CMakeLists.txt).
+include("${_native}/cmake/pinocchio_export.cmake")
+riapc_pinocchio_export("${RIAPC_CMEEL_PREFIX}" "riapc cross build" _pin_defs _pin_version)
 
 # Flags of every object: the Linux FMUs' (native/fmu/CMakeLists.txt) plus what mingw needs.
 # __FUNCSIG__: Pinocchio's headers take MSVC's macro on _WIN32; GCC's equivalent is __PRETTY_FUNCTION__.
