@@ -44,6 +44,22 @@ def test_every_entry_is_consistent() -> None:
     assert set(catalogue.default_names()) <= set(catalogue.names())
 
 
+def test_check_names_one_rule_for_every_list_of_controllers() -> None:
+    # the --controller option and a sweep's controllers list go through it (duplicates D2)
+    assert catalogue.check_names(["riapc", "lq"], "controller") == ("riapc", "lq")
+    assert catalogue.check_names((), "controller") == ()
+    with pytest.raises(SettingsError, match=r"^grid: unknown controller 'pid'; expected some of \['lq', "):
+        catalogue.check_names(["lq", "pid"], "grid")
+    with pytest.raises(SettingsError, match=r"^x: unknown controller 3; "):
+        catalogue.check_names([3], "x")
+
+    class Mine(ValueError):
+        pass
+
+    with pytest.raises(Mine, match=r"^controller: repeated names in \['lq', 'lq'\]$"):
+        catalogue.check_names(["lq", "lq"], "controller", Mine)
+
+
 def test_unknown_name_lists_the_catalogue() -> None:
     with pytest.raises(SettingsError, match="unknown controller 'pid'.*'lq', 'lq_robust', 'iapc', 'riapc', 'qp_mpc'"):
         catalogue.get("pid")

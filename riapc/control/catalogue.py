@@ -25,7 +25,7 @@ from typing import Any, Mapping
 
 from riapc.errors import SettingsError
 
-__all__ = ["ControllerEntry", "CATALOGUE", "CORES", "names", "get", "fmu_names", "default_names", "core_names",
+__all__ = ["ControllerEntry", "CATALOGUE", "CORES", "names", "get", "check_names", "fmu_names", "default_names", "core_names",
            "implementation"]
 
 #: Every implementation ("core") a controller can run on, by name: the compiled C++ core
@@ -147,6 +147,33 @@ def get(name: Any, where: str = "controller") -> ControllerEntry:
     if entry is None:
         raise SettingsError(f"{where}: unknown controller {name!r}; expected one of {list(CATALOGUE)}")
     return entry
+
+
+def check_names(names: Any, where: str, error: type[Exception] = SettingsError) -> tuple[str, ...]:
+    """``names`` as a tuple when it is a list of distinct catalogue names.
+
+    Parameters
+    ----------
+    names : sequence of str
+        Controller names (``--controller``, a sweep's ``controllers``).
+    where : str
+        Starts the message (``"controller"``, ``"[[grid]] 2 controllers"``).
+    error : type
+        The exception raised (the caller's :class:`riapc.errors.RiapcError` subclass).
+
+    Raises
+    ------
+    error
+        A name that is not a string or not in the catalogue (the message lists the known ones),
+        or a name given twice.
+    """
+    names = tuple(names)
+    for c in names:
+        if not isinstance(c, str) or c not in CATALOGUE:
+            raise error(f"{where}: unknown controller {c!r}; expected some of {list(CATALOGUE)}")
+    if len(set(names)) != len(names):
+        raise error(f"{where}: repeated names in {list(names)}")
+    return names
 
 
 def implementation(name: str, core: str) -> Any:

@@ -83,12 +83,7 @@ def load_scenarios(names: Sequence[str | Path] | None = None, t_start: float | N
 def _variant_list(sc: scen.Scenario, controllers: Sequence[str] | None) -> tuple[Variant, ...]:
     """The variants to run on ``sc``: the named controllers (``--controller``), else the scenario's."""
     if controllers:
-        for c in controllers:
-            if c not in catalogue.names():
-                raise RunnerError(f"controller: unknown name {c!r}; expected some of {list(catalogue.names())}")
-        if len(set(controllers)) != len(controllers):
-            raise RunnerError(f"controller: repeated names in {list(controllers)}")
-        return of_controllers(controllers)
+        return of_controllers(catalogue.check_names(controllers, "controller", RunnerError))
     return sc.variants or of_controllers(sc.controllers)
 
 

@@ -56,12 +56,7 @@ def controllers(value: Any, where: str) -> tuple[str, ...]:
     """A ``controllers`` list: distinct names of the catalogue."""
     if not isinstance(value, list) or not all(isinstance(c, str) for c in value):
         raise SweepError(f"{where}: expected a list of names, got {value!r}")
-    for c in value:
-        if c not in catalogue.names():
-            raise SweepError(f"{where}: unknown controller {c!r}; expected some of {list(catalogue.names())}")
-    if len(set(value)) != len(value):
-        raise SweepError(f"{where}: repeated names in {value}")
-    return tuple(value)
+    return catalogue.check_names(value, where, SweepError)
 
 
 def axes(table: Any, settings_type: type, where: str) -> tuple[tuple[str, tuple[Any, ...]], ...]:
