@@ -57,7 +57,8 @@ def _cmd_reference(args: argparse.Namespace) -> int:
 def _cmd_build(args: argparse.Namespace) -> int:
     from riapc.fmi import build_all
 
-    return build_all.main((["--dist", args.out] if args.out else []) + ["--platform", *args.platform])
+    return build_all.main((["--dist", args.out] if args.out else []) + ["--platform", *args.platform]
+                          + ["--fmi-version", args.fmi_version])
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -118,6 +119,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--out", default=None, help="output folder (default ./dist)")
     s.add_argument("--platform", nargs="+", choices=("linux64", "win64"), default=["linux64"], metavar="PLATFORM",
                    help="binaries of the native FMUs: linux64 (default) and/or win64 (cross-compiled with mingw-w64, docs/native_fmu.md)")
+    s.add_argument("--fmi-version", choices=("2", "3", "both"), default="2",
+                   help="2 (default): the FMI 2.0 FMUs above; 3: the native FMI 3.0 FMUs in dist/native-fmi3/ only; both (docs/fmi3.md)")
     s.set_defaults(func=_cmd_build)
 
     s = sub.add_parser("run", help="the paper's section 6 through the FMUs (results into ./results)")

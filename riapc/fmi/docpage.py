@@ -25,7 +25,7 @@ import sys
 from typing import Any, Sequence
 
 from riapc.errors import FmuBuildError, FmuError
-from riapc.fmi import interfaces
+from riapc.fmi import description3, interfaces
 from riapc.fmi.interfaces import Interface, Var
 
 __all__ = ["PAPER", "KINDS", "kind_of", "index_html", "model_png", "documentation_files"]
@@ -134,6 +134,20 @@ print(res["q[2]"][-1])  # tau starts at the controller's initial torque (no payl
 # the arm about holds its pose, the 2 kg payload sags q[2] by ~1 mrad in 0.1 s""",
 }
 
+#: The examples of the FMI 3.0 FMUs (fmpy reads and sets the arrays whole; the inputs keep their starts).
+_EXAMPLE3 = {
+    "controller": """from fmpy import simulate_fmu
+# no input signals: q, qd stay at their start values, the arm measured at its start pose, at rest
+res = simulate_fmu("{model}.fmu", stop_time=0.1, step_size=0.001, output_interval=0.001,
+                   start_values={{"horizon": 5}}, output=["tau", "alpha", "rho"])
+print(res["tau"][-1])  # an array of n_joints = {n} torques""",
+    "plant": """from fmpy import simulate_fmu
+res = simulate_fmu("{model}.fmu", stop_time=0.1, step_size=0.001, output_interval=0.001,
+                   start_values={{"payload_mass": 2.0}}, output=["q", "ee_pos"])
+print(res["q"][-1][1])  # tau starts at the controller's initial torque (no payload):
+# the arm about holds its pose, the 2 kg payload sags q[2] by ~1 mrad in 0.1 s""",
+}
+
 _STYLE = """body { font-family: Helvetica, Arial, sans-serif; margin: 2em; }
 div.container { max-width: 1000px; margin: auto; }
 h1, h2 { border-bottom: 1px solid #eaecef; padding-bottom: .3em; }
@@ -207,39 +221,55 @@ def _range(var: Var) -> str:
     return f"{left}{'-∞' if lo is None else f'{lo:g}'}, {'∞' if hi is None else f'{hi:g}'}]"
 
 
-def _variable_rows(table: Interface, n: int, kind: str, enumerations: bool = True) -> list[str]:
+def _variable_rows(table: Interface, n: int, kind: str, enumerations: bool = True, fmi_version: int = 2) -> list[str]:
     rows = []
+    if fmi_version == 3:  # the two variables of every FMI 3.0 FMU (riapc.fmi.description3)
+        rows += [["time", "independent", "continuous", "Float64", "—", "s", "—", "simulation time", "t"],
+                 ["n_joints", "structuralParameter", "fixed", "UInt64", str(n), "", f"{n} (the arm's joints)",
+                  "number of joints: the length of every per-joint array", "n"]]  # fmt: skip
     for var in table:
-        name = var.name if not var.is_vector else f"{var.name}[1..{var.length(n)}]"
+        if fmi_version == 3:  # one array variable
+            name = var.name if not var.is_vector else f"{var.name}[{'n_joints' if var.size == interfaces.JOINTS else var.length(n)}]"
+            typ = description3.fmi3_type(var)
+        else:
+            name = var.name if not var.is_vector else f"{var.name}[1..{var.length(n)}]"
+            typ = "Enumeration" if var.items is not None and enumerations else var.type  # as modelDescription.xml declares it
         unit = var.unit or ("-" if var.type == "Real" else "")
         if var.display_unit:
             unit += f" ({var.display_unit})"
-        typ = "Enumeration" if var.items is not None and enumerations else var.type  # as modelDescription.xml declares it
-        cells = [name, var.causality, var.fmi_variability or "continuous", typ, _start(var, n), unit, _range(var),
-                 var.description, paper_ref(var, kind)]  # fmt: skip
-        rows.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in cells) + "</tr>")
-    return rows
+        rows.append([name, var.causality, var.fmi_variability or "continuous", typ, _start(var, n), unit, _range(var),
+                     var.description, paper_ref(var, kind)])  # fmt: skip
+    return ["<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in cells) + "</tr>" for cells in rows]
 
 
-def _wiring(n: int) -> str:
+def _wiring(n: int, fmi_version: int = 2) -> str:
+    ix = f"[1..{n}]" if fmi_version == 2 else ""
     rows = "".join(
-        f"<tr><td>{a}.{out}[1..{n}]</td><td>→</td><td>{b}.{inp}[1..{n}]</td></tr>"
+        f"<tr><td>{a}.{out}{ix}</td><td>→</td><td>{b}.{inp}{ix}</td></tr>"
         for a, out, b, inp in interfaces.CONNECTIONS
     )
-    return (
-        "<p>The closed loop connects, element by element:</p>\n<table><tbody>" + rows + "</tbody></table>\n"
+    text = (
+        "<p>The closed loop connects, " + ("element by element" if fmi_version == 2 else f"array to array ({n} elements each)")
+        + ":</p>\n<table><tbody>" + rows + "</tbody></table>\n"
         "<p>Every other output is for logging. Both FMUs start at the same time with the same "
         "communication step (the controller's <code>sample_time</code>, 1 ms by default). The controller "
         "has no direct feedthrough (its outputs change only in <code>fmi2DoStep</code>): a host that steps "
         "the controller first and hands its torque to the plant in the same period (riapc's master) "
         "reproduces the library loop bit for bit; a Jacobi host (both FMUs stepped from the values "
-        "exchanged at t_k) closes the loop with one step of delay. The pair also ships as "
-        "<code>closed_loop.ssp</code> (SSP 1.0) beside the FMUs.</p>"
+        "exchanged at t_k) closes the loop with one step of delay."
     )
+    if fmi_version == 3:
+        return _fmi3(text) + "</p>"
+    return text + " The pair also ships as <code>closed_loop.ssp</code> (SSP 1.0) beside the FMUs.</p>"
+
+
+def _fmi3(text: str) -> str:
+    """An FMI 2.0 text of this page for an FMI 3.0 FMU: the function names of FMI 3.0."""
+    return text.replace("fmi2", "fmi3")
 
 
 def index_html(table: Interface, n: int, *, native: bool, platforms: Sequence[str] = ("linux64",),
-               kind: str | None = None, enumerations: bool = True) -> str:  # fmt: skip
+               kind: str | None = None, enumerations: bool = True, fmi_version: int = 2) -> str:  # fmt: skip
     """``documentation/index.html`` of the FMU of ``table`` for ``n`` joints.
 
     Parameters
@@ -256,8 +286,13 @@ def index_html(table: Interface, n: int, *, native: bool, platforms: Sequence[st
         Default: by the table's model name.
     enumerations : bool
         False: the build declares its enumerations as Integers (the Type column says so).
+    fmi_version : {2, 3}
+        3: the native FMI 3.0 FMU (:mod:`riapc.fmi.description3`): its variables as arrays, with
+        ``time`` and ``n_joints``, and the FMI 3.0 function names.
     """
     kind = kind_of(table, kind)
+    if fmi_version == 3 and not native:
+        raise FmuBuildError("an FMI 3.0 FMU is a native one (pythonfmu builds FMI 2.0)")
     model = table.model_name
     esc = html.escape
     plat = ", ".join(platforms)
@@ -266,7 +301,9 @@ def index_html(table: Interface, n: int, *, native: bool, platforms: Sequence[st
     except FmuError:
         q0 = [0.0] * n
     bases = tuple(v.name for v in table.select("input") if v.size == interfaces.JOINTS)
-    example = _EXAMPLE[kind].format(model=model, n=n, n1=n + 1, q0=q0, bases=bases, zeros=(len(bases) - 1) * n)
+    example = (_EXAMPLE3 if fmi_version == 3 else _EXAMPLE)[kind].format(model=model, n=n, n1=n + 1, q0=q0, bases=bases,
+                                                                          zeros=(len(bases) - 1) * n)  # fmt: skip
+    api = _fmi3 if fmi_version == 3 else str
     header = ["Variable", "Causality", "Variability", "Type", "Start", "Unit (display)", "Range", "Description",
               "Paper"]  # fmt: skip
     parts = [
@@ -274,17 +311,20 @@ def index_html(table: Interface, n: int, *, native: bool, platforms: Sequence[st
         f"<style>\n{_STYLE}\n</style>", "</head>", "<body>", '<div class="container">',
         f'<img class="icon" src="model.png" alt="{esc(model)} icon">',
         f"<h1>{esc(model)}</h1>",
-        f"<p>{_WHAT[kind]}</p>",
-        f"<p>FMI 2.0 Co-Simulation, {'native' if native else 'pythonfmu'} build. "
+        f"<p>{api(_WHAT[kind])}</p>",
+        f"<p>FMI {fmi_version}.0 Co-Simulation, {'native' if native else 'pythonfmu'} build. "
         + _HOW[native].format(platforms=esc(plat), model=esc(model), pythonfmu=esc(_version("pythonfmu")),
                              python=f"{sys.version_info[0]}.{sys.version_info[1]}", reads=_READS[kind]) + "</p>",
         "<h2>Variables</h2>",
-        f"<p>Vectors hold one element per joint (n = {n}) or per axis (x, y, z). Parameters are read at "
-        "<code>fmi2ExitInitializationMode</code>; a value outside its range is refused there, naming the "
-        "variable. The paper column names the symbol and equation of the paper each variable stands for.</p>",
+        (f"<p>Vectors hold one element per joint (n = {n}) or per axis (x, y, z)" if fmi_version == 2 else
+         f"<p>Vectors are FMI 3.0 arrays of <code>n_joints</code> = {n} elements (per joint) or 3 (x, y, z), read "
+         "and set whole (<code>fmi3GetFloat64</code>, <code>fmi3SetFloat64</code>), start values in element order")
+        + ". Parameters are read at <code>" + api("fmi2ExitInitializationMode") + "</code>; a value outside its "
+        "range is refused there, naming the variable. The paper column names the symbol and equation of the "
+        "paper each variable stands for.</p>",
         "<table>", "<thead><tr>" + "".join(f"<th>{h}</th>" for h in header) + "</tr></thead>", "<tbody>",
-        *_variable_rows(table, n, kind, enumerations), "</tbody>", "</table>",
-        "<h2>Wiring the pair</h2>", _wiring(n),
+        *_variable_rows(table, n, kind, enumerations, fmi_version), "</tbody>", "</table>",
+        "<h2>Wiring the pair</h2>", _wiring(n, fmi_version),
         "<h2>A minimal fmpy example</h2>", f"<pre><code>{esc(example)}</code></pre>",
         "<p>More (the closed loop with fmpy's FMU classes, a parameter sweep, the SSP in OSP libcosim): "
         "the <code>examples/</code> folder of the riapc repository.</p>",
@@ -334,12 +374,15 @@ def model_png(kind: str) -> bytes:
 
 
 def documentation_files(table: Interface, n: int, *, native: bool, platforms: Sequence[str] = ("linux64",),
-                        kind: str | None = None, enumerations: bool = True) -> dict[str, bytes]:  # fmt: skip
-    """The archive members ``model.png``, ``documentation/index.html`` and ``documentation/model.png``.
+                        kind: str | None = None, enumerations: bool = True, fmi_version: int = 2) -> dict[str, bytes]:  # fmt: skip
+    """The archive members ``model.png`` (FMI 3.0: ``terminalsAndIcons/icon.png``), ``documentation/index.html``
+    and ``documentation/model.png``.
 
     Parameters are those of :func:`index_html`.
     """
     kind = kind_of(table, kind)
     png = model_png(kind)
-    page = index_html(table, n, native=native, platforms=platforms, kind=kind, enumerations=enumerations).encode("utf-8")
-    return {"model.png": png, "documentation/index.html": page, "documentation/model.png": png}
+    page = index_html(table, n, native=native, platforms=platforms, kind=kind, enumerations=enumerations,
+                      fmi_version=fmi_version).encode("utf-8")  # fmt: skip
+    icon = "terminalsAndIcons/icon.png" if fmi_version == 3 else "model.png"  # FMI 3.0, section 2.4: the icon's place
+    return {icon: png, "documentation/index.html": page, "documentation/model.png": png}

@@ -18,7 +18,7 @@ from riapc.errors import FmuBuildError, FmuError
 from riapc.fmi import description, interfaces
 from riapc.fmi.interfaces import Interface
 
-__all__ = ["UNIT_DEFINITIONS", "complete_model_description", "complete_from_interface"]
+__all__ = ["UNIT_DEFINITIONS", "complete_model_description", "complete_from_interface", "min_max", "unit_definitions"]
 
 #: FMI 2.0 unit definitions: name -> (SI base-unit exponents, display units {name: factor}).
 UNIT_DEFINITIONS: dict[str, tuple[dict[str, int], dict[str, float]]] = {
@@ -43,6 +43,18 @@ _MD_ORDER = (
     "ModelVariables",
     "ModelStructure",
 )
+
+
+def unit_definitions(used: set[str]) -> ET.Element:
+    """``<UnitDefinitions>`` of the units ``used`` (keys of :data:`UNIT_DEFINITIONS`, in its order; FMI 2.0 and 3.0 alike)."""
+    ud = ET.Element("UnitDefinitions")
+    for unit, (base_exp, displays) in UNIT_DEFINITIONS.items():
+        if unit in used:
+            u = ET.SubElement(ud, "Unit", name=unit)
+            ET.SubElement(u, "BaseUnit", {k: str(v) for k, v in base_exp.items()})
+            for du, factor in displays.items():
+                ET.SubElement(u, "DisplayUnit", name=du, factor=repr(factor))
+    return ud
 
 
 def _base_name(name: str) -> str:
@@ -123,16 +135,7 @@ def complete_model_description(
     for old in root.findall("UnitDefinitions"):
         root.remove(old)
     if used:
-        ud = ET.Element("UnitDefinitions")
-        for unit in UNIT_DEFINITIONS:
-            if unit not in used:
-                continue
-            base_exp, displays = UNIT_DEFINITIONS[unit]
-            u = ET.SubElement(ud, "Unit", name=unit)
-            ET.SubElement(u, "BaseUnit", {k: str(v) for k, v in base_exp.items()})
-            for du, factor in displays.items():
-                ET.SubElement(u, "DisplayUnit", name=du, factor=repr(factor))
-        root.append(ud)
+        root.append(unit_definitions(used))
 
     # ModelStructure
     for old in root.findall("ModelStructure"):
@@ -168,7 +171,7 @@ def complete_model_description(
     return b"\n".join(line for line in pretty.splitlines() if line.strip()) + b"\n"
 
 
-def _min_max(var: interfaces.Var) -> tuple[float | None, float | None]:
+def min_max(var: interfaces.Var) -> tuple[float | None, float | None]:
     """``(min, max)`` of a Real/Integer variable for modelDescription.xml (None: not written).
 
     A parameter's accepted range ``[low, high]`` (``low_open``: FMI's ``min`` is inclusive, so it
@@ -242,7 +245,7 @@ def complete_from_interface(xml: bytes, interface: Interface | None = None, enum
             typed.set("declaredType", var.declared_type)  # type: ignore[arg-type]
             enums[var.declared_type] = var  # type: ignore[index]
         if typed is not None and typed.tag in ("Real", "Integer"):
-            for attr, x in zip(("min", "max"), _min_max(var)):
+            for attr, x in zip(("min", "max"), min_max(var)):
                 if x is not None:
                     typed.set(attr, repr(float(x)) if typed.tag == "Real" else str(int(x)))
     for old in root.findall("TypeDefinitions"):

@@ -1,4 +1,5 @@
-"""Package the native FMUs: ``dist/native/RIAPCController.fmu`` and ``dist/native/PUMA560Plant.fmu`` (docs/native_fmu.md).
+"""Package the native FMUs: ``dist/native/RIAPCController.fmu`` and ``dist/native/PUMA560Plant.fmu`` (docs/native_fmu.md),
+and with ``fmi_version=3`` their FMI 3.0 twins ``dist/native-fmi3/*.fmu`` of the same binaries (docs/fmi3.md).
 
 The linux64 binaries are compiled by ``pip install .`` (``native/fmu/``, installed as ``riapc/_fmu_bin/``:
 ``<modelIdentifier>.so`` and the non-base shared libraries they load), the win64 ones on request by
@@ -34,25 +35,30 @@ from typing import Any, Sequence
 from urllib.parse import quote
 from xml.etree import ElementTree as ET
 
-import numpy as np
-
 from riapc.errors import FmuBuildError
-from riapc.fmi import cross_build, docpage, fmubuild, interfaces
+from riapc.fmi import cross_build, description3, docpage, fmubuild, interfaces
 from riapc.fmi.interfaces import Interface
-from riapc.fmi.variables import native_variables
+from riapc.fmi.native_resources import KIND as _KIND
+from riapc.fmi.native_resources import binary_kind as _kind
+from riapc.fmi.native_resources import num as _num
+from riapc.fmi.native_resources import resources
+from riapc.fmi.variables import FMI3_VARIABLES, native_variables
 from riapc.installed import compiled_path
 from riapc.report.atomic import atomic_file
 
-__all__ = ["BIN_DIR_NAME", "NATIVE_DIR", "binaries_dir", "variables_text", "model_description", "resources", "build", "build_all", "add_platform_argument", "main"]
+__all__ = ["BIN_DIR_NAME", "FMI_VERSIONS", "NATIVE_DIR", "NATIVE_DIRS", "binaries_dir", "variables_text", "model_description", "resources",
+           "build", "build_all", "add_platform_argument", "add_fmi_version_argument", "fmi_versions", "main"]
 
 #: Folder of the installed package that holds the compiled FMU binaries (native/fmu/CMakeLists.txt).
 BIN_DIR_NAME = "_fmu_bin"
-#: Version of resources/variables.txt (2: enumerations as ``name=value`` choices).
-VARIABLES_FORMAT = 2
-#: Sub-folder of the dist folder for the native FMUs.
+#: Version of resources/variables.txt by FMI version (2: enumerations as ``name=value`` choices; 3: FMI 3.0 value references).
+VARIABLES_FORMAT = {2: 2, 3: 3}
+#: The FMI versions of the native FMUs.
+FMI_VERSIONS = (2, 3)
+#: Sub-folder of the dist folder for the native FMUs, by FMI version.
 NATIVE_DIR = "native"
-_LOG_CATEGORIES = ("logStatusWarning", "logStatusDiscard", "logStatusError", "logStatusFatal", "logAll")
-_KIND = {interfaces.CONTROLLER.model_name: "controller", interfaces.PLANT.model_name: "plant"}
+NATIVE_DIRS = {2: NATIVE_DIR, 3: "native-fmi3"}
+_LOG_CATEGORIES = description3.LOG_CATEGORIES
 _DESCRIPTION = {
     "controller": "LQ / LQ+robust / IAPC / RIAPC joint-torque controller (riapc native core, C++; no Python needed)",
     "plant": "Rigid-body arm plant (Pinocchio ABA + RK4), torque saturation, friction, disturbances (C++; no Python needed)",
@@ -80,18 +86,6 @@ def _enc(text: str) -> str:
     return quote(str(text), safe="._-+") if text != "" else "%"
 
 
-def _kind(table: Interface, kind: str | None = None) -> str:
-    """``"controller"`` or ``"plant"``: which binary implements ``table`` (by its model name unless given)."""
-    k = kind if kind is not None else _KIND.get(table.model_name)
-    if k not in ("controller", "plant"):
-        raise FmuBuildError(f"{table.model_name}: no native binary implements this table (known: {sorted(_KIND)}; or pass kind=)")
-    return k
-
-
-def _num(x: float) -> str:
-    return repr(float(x))
-
-
 def _start_text(var: interfaces.Var, value: Any) -> str:
     if var.type == "Real":
         return _num(value)
@@ -102,10 +96,21 @@ def _start_text(var: interfaces.Var, value: Any) -> str:
     return str(value)
 
 
-def variables_text(table: Interface, n: int, guid: str, kind: str | None = None) -> str:
-    """``resources/variables.txt``: one line per scalar of ``table`` for ``n`` joints (format: docs/native_fmu.md)."""
+def variables_text(table: Interface, n: int, guid: str, kind: str | None = None, fmi_version: int = 2) -> str:
+    """``resources/variables.txt``: one line per scalar of ``table`` for ``n`` joints (format: docs/native_fmu.md).
+
+    ``fmi_version`` 2 writes format 2 (the FMI 2.0 FMUs); 3 writes format 3 (the FMI 3.0 FMUs: the
+    lines ``fmi 3``, ``time <vr>``, ``n_joints <vr>`` and a last column on each ``var`` line, the FMI
+    3.0 value reference of the scalar's variable, :meth:`~riapc.fmi.variables.Interface.fmi3_value_reference`).
+    """
     kind = _kind(table, kind)
-    lines = [f"riapc-fmu-variables {VARIABLES_FORMAT}", f"model {table.model_name}", f"kind {kind}", f"guid {guid}", f"joints {n}"]
+    if fmi_version not in FMI_VERSIONS:
+        raise FmuBuildError(f"fmi_version {fmi_version!r}: expected one of {', '.join(map(str, FMI_VERSIONS))}")
+    lines = [f"riapc-fmu-variables {VARIABLES_FORMAT[fmi_version]}", f"model {table.model_name}", f"kind {kind}"]
+    lines += ["fmi 3"] if fmi_version == 3 else []
+    lines += [f"guid {guid}", f"joints {n}"]
+    if fmi_version == 3:
+        lines += [f"{name} {table.fmi3_value_reference(name)}" for name in FMI3_VARIABLES]  # time 0, n_joints 1
     vr = 0
     for var in table:
         starts = var.start_values(n)
@@ -122,7 +127,7 @@ def variables_text(table: Interface, n: int, guid: str, kind: str | None = None)
                 str(i if var.is_vector else -1), start, "-" if var.low is None else _num(var.low),
                 "-" if var.high is None else _num(var.high), "1" if var.low_open else "0",
                 "-" if var.unit is None else _enc(var.unit), choices,
-            ]))  # fmt: skip
+            ] + ([str(table.fmi3_value_reference(var.name))] if fmi_version == 3 else [])))  # fmt: skip
             vr += 1
     lines.append("end")
     return "\n".join(lines) + "\n"
@@ -165,64 +170,6 @@ def model_description(table: Interface, n: int, guid: str, stop_time: float, ste
     return fmubuild.complete_from_interface(ET.tostring(root), table, enumerations)
 
 
-def _rows(a: np.ndarray) -> str:
-    return " ".join(_num(x) for x in np.asarray(a, float).ravel())
-
-
-def resources(
-    table: Interface, robot: str = "puma560", sample_time: float | None = None, reference: Any = None, kind: str | None = None,
-) -> dict[str, str]:  # fmt: skip
-    """The ``resources/`` files (name -> text) of the native FMU of ``table``, without variables.txt.
-
-    Parameters
-    ----------
-    table : Interface
-    robot : str
-        Any name or URDF that :func:`riapc.model.robots.load` accepts.
-    sample_time : float, optional
-        Sampling period of the built-in reference [s]; default: the table's ``sample_time`` start.
-    reference : riapc.model.reference.Reference, optional
-        The controller's built-in reference; default :func:`riapc.model.trajectory.default_reference`.
-    """
-    from riapc.control.native import model_text, settings_text
-    from riapc.control.settings import ControllerSettings
-    from riapc.model import plant, robots
-
-    model = robots.load(robot)
-    files = {"model.txt": model_text(model)}
-    kind = _kind(table, kind)
-    if kind == "controller":
-        defaults = ControllerSettings()
-        h = float(sample_time if sample_time is not None else defaults.sample_time)
-        settings = defaults if h == defaults.sample_time else defaults.replace(sample_time=h)
-        files["settings.txt"] = settings_text(settings)
-        if reference is None:
-            from riapc.model import trajectory
-
-            reference = trajectory.default_reference(robot, h=h)
-        if abs(reference.h - h) > 1e-12 * h or reference.q.shape[1] != model.nv:
-            raise FmuBuildError(f"reference: sampled at {reference.h} s for {reference.q.shape[1]} joints, the FMU needs {h} s, {model.nv}")
-        lines = ["riapc-reference 1", f"joints {model.nv}", f"samples {reference.n_samples}", f"h {_num(reference.h)}",
-                 f"t0 {_num(reference.t[0])}"]  # fmt: skip
-        for k in range(reference.n_samples):
-            lines.append("row " + " ".join(_rows(a[k]) for a in (reference.q, reference.qd, reference.qdd, reference.tau)))
-        lines.append("end")
-        files["reference.txt"] = "\n".join(lines) + "\n"
-    else:
-        band = plant.PlantSettings(tau_max=np.ones(model.nv)).coulomb_band
-        lines = ["riapc-plant 1", f"coulomb_band {_num(band)}", f"max_substeps {plant.MAX_SUBSTEPS}",
-                 f"max_step {_num(plant.MAX_STEP)}", f"scale_range {_num(robots.SCALE_RANGE[0])} {_num(robots.SCALE_RANGE[1])}",
-                 f"payload_mass_max {_num(robots.PAYLOAD_MASS_MAX)}", f"payload_offset_max {_num(robots.PAYLOAD_OFFSET_MAX)}",
-                 "payload_frame ee"]  # fmt: skip
-        if model.nv == len(robots.PUMA560_FRICTION.viscous):  # PlantSettings(friction=True): the 6-joint table
-            f = robots.PUMA560_FRICTION
-            lines += [f"friction_viscous {_rows(f.viscous)}", f"friction_coulomb_pos {_rows(f.coulomb_pos)}",
-                      f"friction_coulomb_neg {_rows(f.coulomb_neg)}"]  # fmt: skip
-        lines.append("end")
-        files["plant.txt"] = "\n".join(lines) + "\n"
-    return files
-
-
 def _guid(table: Interface, parts: Sequence[bytes]) -> str:
     h = hashlib.sha256(table.model_name.encode())
     for p in parts:
@@ -241,7 +188,7 @@ def _platforms(platforms: Sequence[str]) -> tuple[str, ...]:
 def build(
     table: Interface, out_dir: str | Path, bin_dir: str | Path | None = None, robot: str = "puma560",
     sample_time: float | None = None, reference: Any = None, kind: str | None = None, enumerations: bool = True,
-    platforms: Sequence[str] = ("linux64",), win64_dir: str | Path | None = None,
+    platforms: Sequence[str] = ("linux64",), win64_dir: str | Path | None = None, fmi_version: int = 2,
 ) -> Path:  # fmt: skip
     """Zip one native FMU: ``out_dir/<modelIdentifier>.fmu``.
 
@@ -260,12 +207,16 @@ def build(
         the arm from ``resources/``); default: by the model name.
     enumerations : bool
         False: the enumerations as Integers with their items in the description, for a host that
-        skips FMI 2.0 enumerations (OSP libcosim 0.0.6); the binary reads both alike.
+        skips FMI 2.0 enumerations (OSP libcosim 0.0.6); the binary reads both alike.  FMI 2.0 only.
     platforms : sequence of {"linux64", "win64"}
-        The ``binaries/<platform>/`` folders of the FMU (one FMU for all of them).
+        The ``binaries/<platform>/`` folders of the FMU (one FMU for all of them; FMI 3.0 names them
+        ``x86_64-linux``, ``x86_64-windows``).
     win64_dir : path, optional
         Folder with ``<binary>.dll``; default: :func:`riapc.fmi.cross_build.win64_binaries`
         (cross-compiles them with mingw-w64, or reuses its kept build).
+    fmi_version : {2, 3}
+        3: an FMI 3.0 Co-Simulation FMU of the same binary (array variables, ``n_joints``, ``time``;
+        :mod:`riapc.fmi.description3`, variables.txt format 3; docs/fmi3.md).
 
     Raises
     ------
@@ -277,6 +228,11 @@ def build(
 
     platforms = _platforms(platforms)
     kind = _kind(table, kind)
+    if fmi_version not in FMI_VERSIONS:
+        raise FmuBuildError(f"fmi_version {fmi_version!r}: expected one of {', '.join(map(str, FMI_VERSIONS))}")
+    if fmi_version == 3 and not enumerations:
+        raise FmuBuildError("enumerations=False is for FMI 2.0 hosts; an FMI 3.0 FMU declares its enumerations")
+    folder = {p: description3.PLATFORM_DIRS[p] if fmi_version == 3 else p for p in platforms}
     if sample_time is not None and kind == "controller" and "sample_time" in table:
         # the FMU's default sample_time is the one its reference is sampled at
         table = dataclasses.replace(table, variables=tuple(
@@ -291,22 +247,27 @@ def build(
             raise FmuBuildError(f"native FMUs: {so} is missing; reinstall riapc (`pip install .` compiles native/fmu)")
         libs = sorted(p for p in bins.iterdir() if p.is_file() and p.name != so.name and ".so" in p.name
                       and p.stem not in _KIND)  # fmt: skip
-        zipped += [(f"binaries/linux64/{table.model_name}.so", so.read_bytes())]
-        zipped += [(f"binaries/linux64/{p.name}", p.read_bytes()) for p in libs]
+        zipped += [(f"binaries/{folder['linux64']}/{table.model_name}.so", so.read_bytes())]
+        zipped += [(f"binaries/{folder['linux64']}/{p.name}", p.read_bytes()) for p in libs]
     if "win64" in platforms:
         dll = Path(win64_dir if win64_dir is not None else cross_build.win64_binaries()) / f"{binary}.dll"
         if not dll.is_file():
             raise FmuBuildError(f"native FMUs: {dll} is missing (riapc.fmi.cross_build.win64_binaries builds it)")
-        zipped += [(f"binaries/win64/{table.model_name}.dll", dll.read_bytes())]  # static: nothing beside it
+        zipped += [(f"binaries/{folder['win64']}/{table.model_name}.dll", dll.read_bytes())]  # static: nothing beside it
     n = robots.load(robot).nv
     files = resources(table, robot, sample_time, reference, kind)
     h = float(interfaces.CONTROLLER["sample_time"].start_values(n)[0] if sample_time is None else sample_time)
     blobs = [b for _, b in zipped] + [files[k].encode() for k in sorted(files)]
     stop = interfaces.default_stop_time()
-    guid = _guid(table, blobs + [variables_text(table, n, "{}", kind).encode(),
-                                 model_description(table, n, "{}", stop, h, kind, enumerations)])  # the description too
-    files["variables.txt"] = variables_text(table, n, guid, kind)
-    xml = model_description(table, n, guid, stop, h, kind, enumerations)
+
+    def describe(token: str) -> bytes:
+        if fmi_version == 3:
+            return description3.model_description(table, n, token, stop, h, _DESCRIPTION[kind])
+        return model_description(table, n, token, stop, h, kind, enumerations)
+
+    guid = _guid(table, blobs + [variables_text(table, n, "{}", kind, fmi_version).encode(), describe("{}")])  # the description too
+    files["variables.txt"] = variables_text(table, n, guid, kind, fmi_version)
+    xml = describe(guid)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     fmu = out / f"{table.model_name}.fmu"
@@ -320,20 +281,23 @@ def build(
             z.writestr(f"resources/{name}", files[name])
         platforms = sorted({name.split("/")[1] for name in z.namelist() if name.startswith("binaries/")})
         for name, data in docpage.documentation_files(table, n, native=True, platforms=platforms, kind=kind,
-                                                       enumerations=enumerations).items():
+                                                       enumerations=enumerations, fmi_version=fmi_version).items():
             z.writestr(name, data)  # documentation/index.html, model.png (riapc.fmi.docpage)
     return fmu
 
 
 def build_all(
     dist: str | Path = "dist", bin_dir: str | Path | None = None, platforms: Sequence[str] = ("linux64",),
-    win64_dir: str | Path | None = None,
+    win64_dir: str | Path | None = None, fmi_version: int = 2,
 ) -> tuple[Path, Path]:  # fmt: skip
-    """Both native FMUs into ``dist/native/``: ``(RIAPCController.fmu, PUMA560Plant.fmu)`` (parameters: :func:`build`)."""
-    out = Path(dist) / NATIVE_DIR
+    """Both native FMUs into ``dist/native/`` (FMI 2.0) or ``dist/native-fmi3/`` (FMI 3.0, :data:`NATIVE_DIRS`):
+    ``(RIAPCController.fmu, PUMA560Plant.fmu)`` (parameters: :func:`build`)."""
+    if fmi_version not in NATIVE_DIRS:
+        raise FmuBuildError(f"fmi_version {fmi_version!r}: expected one of {', '.join(map(str, FMI_VERSIONS))}")
+    out = Path(dist) / NATIVE_DIRS[fmi_version]
     if "win64" in _platforms(platforms) and win64_dir is None:
         win64_dir = cross_build.win64_binaries()  # once for both
-    kw = {"platforms": platforms, "win64_dir": win64_dir}
+    kw = {"platforms": platforms, "win64_dir": win64_dir, "fmi_version": fmi_version}
     return build(interfaces.CONTROLLER, out, bin_dir, **kw), build(interfaces.PLANT, out, bin_dir, **kw)
 
 
@@ -344,15 +308,29 @@ def add_platform_argument(parser: argparse.ArgumentParser) -> None:
                              "and/or win64 (cross-compiled with mingw-w64, docs/native_fmu.md)")  # fmt: skip
 
 
+def add_fmi_version_argument(parser: argparse.ArgumentParser) -> None:
+    """``--fmi-version {2,3,both}`` (default 2; shared like :func:`add_platform_argument`); read it with :func:`fmi_versions`."""
+    parser.add_argument("--fmi-version", choices=("2", "3", "both"), default="2",
+                        help="FMI version of the native FMUs: 2 (default: dist/native/ and the pythonfmu FMUs), "
+                             "3 (dist/native-fmi3/ only) or both (docs/fmi3.md)")  # fmt: skip
+
+
+def fmi_versions(choice: str) -> tuple[int, ...]:
+    """``"2"`` -> (2,), ``"3"`` -> (3,), ``"both"`` -> (2, 3)."""
+    return FMI_VERSIONS if choice == "both" else (int(choice),)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m riapc.fmi.native_build [-d DIST]``: build ``DIST/native/*.fmu``."""
+    """``python -m riapc.fmi.native_build [-d DIST] [--fmi-version 2|3|both]``: build ``DIST/native/*.fmu`` and/or ``DIST/native-fmi3/*.fmu``."""
     parser = argparse.ArgumentParser(prog="python -m riapc.fmi.native_build", description=main.__doc__)
     parser.add_argument("-d", "--dist", type=Path, default=Path("dist"), help="output folder (default: dist)")
     parser.add_argument("--bin-dir", type=Path, default=None, help="folder of the compiled binaries (default: riapc/_fmu_bin)")
     add_platform_argument(parser)
+    add_fmi_version_argument(parser)
     args = parser.parse_args(argv)
-    for fmu in build_all(args.dist, args.bin_dir, args.platform):
-        print(f"built {fmu}")
+    for version in fmi_versions(args.fmi_version):
+        for fmu in build_all(args.dist, args.bin_dir, args.platform, fmi_version=version):
+            print(f"built {fmu}")
     return 0
 
 

@@ -15,13 +15,17 @@ from riapc.control import schema
 from riapc.control.settings import ControllerSettings
 from riapc.errors import FmuError
 
-__all__ = ["JOINTS", "TYPES", "Item", "Var", "Interface", "base_name", "enumeration", "native_variables", "settings_variables"]
+__all__ = ["JOINTS", "TYPES", "FMI3_VARIABLES", "Item", "Var", "Interface", "base_name", "enumeration", "native_variables",
+           "settings_variables"]  # fmt: skip
 
 #: ``size`` of a per-joint vector variable.
 JOINTS = "joints"
 #: FMI 2.0 scalar types of the tables.
 TYPES = ("Real", "Integer", "Boolean", "String")
 _CAUSALITIES = ("input", "output", "parameter")
+#: The variables every FMI 3.0 FMU declares before the table's, by FMI 3.0 value reference: the
+#: independent ``time`` and the structural parameter ``n_joints`` (:meth:`Interface.fmi3_value_reference`).
+FMI3_VARIABLES = {"time": 0, "n_joints": 1}
 _XYZ = "xyz"
 
 
@@ -286,6 +290,8 @@ class Interface:
         dup = sorted({x for x in names if names.count(x) > 1})
         if dup:
             raise FmuError(f"{self.model_name}: variables declared twice: {dup}")
+        if set(names) & set(FMI3_VARIABLES):
+            raise FmuError(f"{self.model_name}: {sorted(set(names) & set(FMI3_VARIABLES))} are the FMI 3.0 FMUs' own variables")
 
     def __getitem__(self, name: str) -> Var:
         for v in self.variables:
@@ -306,6 +312,18 @@ class Interface:
             for i, name in enumerate(v.names(n)):
                 out.append((name, v, i if v.is_vector else None))
         return out
+
+    def fmi3_value_reference(self, name: str) -> int:
+        """The FMI 3.0 value reference of variable ``name`` (a base or scalar name: an array's elements share it).
+
+        ``time`` is 0 and ``n_joints`` 1 (:data:`FMI3_VARIABLES`), the table's variables 2, 3, ... in
+        table order; the one place of this numbering (the FMI 2.0 one is each scalar's index in
+        :meth:`scalars`).  KeyError for a name of neither.
+        """
+        base = base_name(name)
+        if base in FMI3_VARIABLES:
+            return FMI3_VARIABLES[base]
+        return len(FMI3_VARIABLES) + [v.name for v in self.variables].index(self[base].name)
 
     def var_of(self, scalar: str) -> Var:
         """The Var of a scalar name (``"tau_max[2]"`` -> ``tau_max``)."""
