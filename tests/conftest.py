@@ -1,10 +1,23 @@
-"""Shared fixtures: the PUMA560Plant FMU, built once per test session."""
+"""Shared fixtures: the PUMA560Plant FMU, built once per test session; the session's own user cache."""
 
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
+
+#: The user cache (riapc.store.cache, docs/cache.md) of this test session: a new empty folder, so no
+#: test reads what another session or the user's own runs stored; subprocesses inherit it.
+_CACHE = tempfile.mkdtemp(prefix="riapc-test-cache-")
+os.environ["RIAPC_CACHE_DIR"] = _CACHE
+os.environ.pop("RIAPC_NO_CACHE", None)
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    shutil.rmtree(_CACHE, ignore_errors=True)
 
 
 @pytest.fixture(scope="session")

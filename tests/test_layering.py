@@ -13,7 +13,7 @@ FMI_MODULES = {"pythonfmu", "fmpy"}
 
 #: The layers, lowest first: a module may import its own layer and any lower one, never a higher one.
 #: ``riapc/__init__.py`` (the public facade) and ``fmu_src/`` (the adapters) stand above them all.
-LAYERS = ("errors", "installed", "_native", "control", "model", "sim", "report", "fmi", "experiments", "cli")
+LAYERS = ("errors", "installed", "store", "_native", "control", "model", "sim", "report", "fmi", "experiments", "cli")
 RANK = {name: i for i, name in enumerate(LAYERS)}
 
 

@@ -22,6 +22,7 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 from riapc.errors import IKError, TrajectoryError
+from riapc.model import refcache
 from riapc.model.ik import FrameIK
 from riapc.model.reference import Reference, check_h as _check_h, check_waypoints as _check_waypoints, nominal_torques
 
@@ -156,6 +157,8 @@ def pick_and_place(
     point for the given dwell.  Joint positions by DLS IK warm-started from the previous sample
     (residual <= 1e-9 m and rad), ``qd = J^-1 xdot``, ``qdd = J^-1 (xddot - Jdot qd)`` (LOCAL_WORLD_ALIGNED
     frame Jacobian; pseudo-inverse if ``n != 6``), ``tau = RNEA(q, qd, qdd)`` with armature.
+    A reference computed before from the same arm and inputs is read from the user cache, bit for
+    bit (:mod:`riapc.model.refcache`, docs/cache.md; ``RIAPC_NO_CACHE=1`` turns it off).
 
     Parameters
     ----------
@@ -229,6 +232,10 @@ def pick_and_place(
         raise TrajectoryError(f"waypoints: need at least 2 points, got {w.shape[0]}")
     T = _per_item(segment_time, S, "segment_time", strict_positive=True)
     D = _per_item(dwell, S + 1, "dwell", strict_positive=False)
+    key = refcache.key(model, "pick_and_place", w, R, q_seed, T, D, h, bool(closed), frame)
+    cached = refcache.load(key, model, h)
+    if cached is not None:  # computed before from the same inputs (docs/cache.md)
+        return cached
 
     # Phase boundaries: dwell0, seg0, dwell1, seg1, ..., segS-1, dwellS
     starts = D[0] + np.concatenate([[0.0], np.cumsum(T[:-1] + D[1:-1])])  # segment start times
@@ -308,11 +315,14 @@ def pick_and_place(
             f"waypoints: the path leaves joint {j}'s limits [{lo[j]:.3f}, {hi[j]:.3f}] rad at t = {t[k]:.3f} s (q = {q[k, j]:.3f})"
         )
     tau = nominal_torques(model, q, qd, qdd)
-    return Reference(h=h, t=t, q=q, qd=qd, qdd=qdd, tau=tau, waypoints=w)
+    ref = Reference(h=h, t=t, q=q, qd=qd, qdd=qdd, tau=tau, waypoints=w)
+    refcache.store(key, ref)
+    return ref
 
 
 def default_reference(model_name: str = "puma560", h: float = 0.001) -> Reference:
-    """The default pick-and-place of :func:`pick_and_place` for a named robot, cached per process.
+    """The default pick-and-place of :func:`pick_and_place` for a named robot, cached per process
+    (and on disk, as every :func:`pick_and_place`).
 
     The result is immutable (read-only arrays) and shared by all callers with the same arguments.
 

@@ -1,0 +1,217 @@
+"""The user cache: results that take seconds to compute, kept once per content hash of their inputs.
+
+A cached result is named by :func:`key`, a SHA-256 over everything it depends on: the caller lists
+it (the model, the inputs, the source of the code that computes it, library versions), and
+:func:`environment` adds what this machine's arithmetic depends on (CPU architecture, numpy's
+version, the CPU kernels BLAS chose).  It is one file ``<cache_dir()>/<kind>/<key>.bin``, written
+atomically (:func:`riapc.store.atomic.write_atomic`): the line ``riapc-cache 1``, a JSON header
+(kind, key, each array's name, dtype and shape, and a SHA-256 over the header and the payload),
+then the arrays' bytes (little-endian float64 or int64, C order).  :func:`load` returns the arrays
+only if every check passes; a corrupt, truncated, foreign or other-format file is a miss (the
+caller computes the result again and :func:`store` replaces the file), never trusted.
+
+Where (docs/cache.md): ``$RIAPC_CACHE_DIR``, else ``$XDG_CACHE_HOME/riapc``, else
+``~/.cache/riapc``.  Off: ``RIAPC_NO_CACHE`` set to anything but ``""`` or ``"0"`` (nothing is read
+or written).  The folder may be deleted at any time; a file that cannot be written (a read-only
+home) is skipped, the result is the same.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+import math
+import os
+import platform
+import re
+import struct
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from riapc.store.atomic import write_atomic
+
+__all__ = ["ENV_DIR", "ENV_OFF", "enabled", "cache_dir", "key", "environment", "path_of", "load", "store"]
+
+#: The folder of the cache (overrides the XDG default).
+ENV_DIR = "RIAPC_CACHE_DIR"
+#: Set to anything but ``""`` or ``"0"``: the cache is off.
+ENV_OFF = "RIAPC_NO_CACHE"
+
+_MAGIC = b"riapc-cache 1\n"
+_DTYPES = ("<f8", "<i8")
+_MAX_HEADER = 1 << 16  # bytes
+_MAX_FILE = 1 << 30  # bytes: a larger file is not read (not one of ours)
+_KIND = re.compile(r"[a-z0-9_-]{1,40}")
+_KEY = re.compile(r"[0-9a-f]{64}")
+
+
+def enabled() -> bool:
+    """Whether the cache is on (``RIAPC_NO_CACHE`` unset, empty or ``"0"``)."""
+    return os.environ.get(ENV_OFF, "") in ("", "0")
+
+
+def cache_dir() -> Path | None:
+    """The cache folder, or None when the cache is off (or there is no home folder to put it in)."""
+    if not enabled():
+        return None
+    given = os.environ.get(ENV_DIR, "")
+    if given:
+        return Path(given).expanduser()
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    if xdg and os.path.isabs(xdg):  # the XDG spec: a relative path is invalid and ignored
+        return Path(xdg) / "riapc"
+    try:
+        return Path.home() / ".cache" / "riapc"
+    except (RuntimeError, KeyError):  # no home folder
+        return None
+
+
+def _blob(h: Any, tag: bytes, data: bytes) -> None:
+    h.update(tag + struct.pack("<Q", len(data)) + data)
+
+
+def _feed(h: Any, part: Any) -> None:
+    """Hash ``part`` unambiguously: a type tag, lengths before contents, floats by their bits."""
+    if isinstance(part, np.generic):
+        part = part.item()
+    if part is None:
+        h.update(b"N")
+    elif isinstance(part, bool):
+        h.update(b"T" if part else b"F")
+    elif isinstance(part, int):
+        _blob(h, b"I", str(part).encode())
+    elif isinstance(part, float):
+        h.update(b"D" + struct.pack("<d", part))
+    elif isinstance(part, str):
+        _blob(h, b"S", part.encode("utf-8"))
+    elif isinstance(part, bytes):
+        _blob(h, b"Y", part)
+    elif isinstance(part, np.ndarray):
+        a = np.ascontiguousarray(part)
+        _blob(h, b"A", a.dtype.str.encode())
+        _feed(h, list(a.shape))
+        _blob(h, b"", a.tobytes())
+    elif isinstance(part, (list, tuple)):
+        _blob(h, b"L", b"")
+        h.update(struct.pack("<Q", len(part)))
+        for p in part:
+            _feed(h, p)
+    elif isinstance(part, Mapping):
+        items = sorted((str(k), v) for k, v in part.items())
+        _feed(h, [x for item in items for x in item])
+    else:
+        raise TypeError(f"cache.key: cannot hash a {type(part).__name__}")
+
+
+def key(*parts: Any) -> str:
+    """The SHA-256 (64 hex digits) of ``parts`` and :func:`environment`.
+
+    ``parts``: None, bool, int, float (by its bits: ``-0.0`` and ``0.0`` differ), str, bytes,
+    ndarray (dtype, shape and bytes), and lists, tuples and str-keyed mappings of those.
+    """
+    h = hashlib.sha256()
+    _feed(h, [environment(), list(parts)])
+    return h.hexdigest()
+
+
+@functools.lru_cache(maxsize=1)
+def environment() -> tuple[str, str, tuple[str, ...]]:
+    """``(machine, numpy version, BLAS architectures)``: what a result's last bits may depend on
+    besides its inputs (the BLAS kernels are chosen per CPU at run time; threadpoolctl reads them)."""
+    try:
+        from threadpoolctl import ThreadpoolController
+
+        archs = tuple(sorted({str(getattr(lib, "architecture", None))
+                              for lib in ThreadpoolController().select(user_api="blas").lib_controllers}))
+    except Exception:  # pragma: no cover - threadpoolctl is a dependency; a broken one only costs hits
+        archs = ("unknown",)
+    return platform.machine(), np.__version__, archs
+
+
+def path_of(kind: str, key_: str) -> Path | None:
+    """The file of ``kind``/``key_`` in :func:`cache_dir` (None when the cache is off)."""
+    if not _KIND.fullmatch(kind) or not _KEY.fullmatch(key_):
+        raise ValueError(f"cache: bad kind {kind!r} or key {key_!r}")
+    root = cache_dir()
+    return None if root is None else root / kind / f"{key_}.bin"
+
+
+def _digest(head: Mapping[str, Any], payload: bytes | memoryview) -> str:
+    body = {k: v for k, v in head.items() if k != "sha256"}
+    h = hashlib.sha256(json.dumps(body, sort_keys=True).encode())
+    h.update(payload)
+    return h.hexdigest()
+
+
+def store(kind: str, key_: str, arrays: Mapping[str, np.ndarray]) -> Path | None:
+    """Write ``arrays`` (float64 or int64) as ``kind``/``key_``; returns the file, or None when the
+    cache is off or the file cannot be written."""
+    path = path_of(kind, key_)
+    if path is None:
+        return None
+    specs, chunks = [], []
+    for name, a in arrays.items():
+        a = np.asarray(a)
+        if a.dtype not in (np.float64, np.int64):
+            raise TypeError(f"cache.store: {name}: only float64 and int64 arrays, got {a.dtype}")
+        a = np.ascontiguousarray(a, dtype=a.dtype.newbyteorder("<"))
+        specs.append({"name": str(name), "dtype": a.dtype.str, "shape": list(a.shape)})
+        chunks.append(a.tobytes())
+    payload = b"".join(chunks)
+    head: dict[str, Any] = {"kind": kind, "key": key_, "arrays": specs}
+    head["sha256"] = _digest(head, payload)
+    try:
+        write_atomic(path, _MAGIC + json.dumps(head, sort_keys=True).encode() + b"\n" + payload)
+    except OSError:
+        return None
+    return path
+
+
+def load(kind: str, key_: str) -> dict[str, np.ndarray] | None:
+    """The arrays stored as ``kind``/``key_`` (writable copies), or None: the cache is off, there is
+    no such file, or the file fails a check (then it is not one to trust)."""
+    path = path_of(kind, key_)
+    if path is None:
+        return None
+    try:
+        with open(path, "rb") as f:
+            raw = f.read(_MAX_FILE + 1)
+    except OSError:
+        return None
+    if len(raw) > _MAX_FILE:
+        return None
+    return _decode(raw, kind, key_)
+
+
+def _decode(raw: bytes, kind: str, key_: str) -> dict[str, np.ndarray] | None:
+    if not raw.startswith(_MAGIC):
+        return None
+    end = raw.find(b"\n", len(_MAGIC), len(_MAGIC) + _MAX_HEADER)
+    if end < 0:
+        return None
+    try:
+        head = json.loads(raw[len(_MAGIC):end].decode("utf-8"))
+    except ValueError:  # UnicodeDecodeError and JSONDecodeError are ValueErrors
+        return None
+    payload = memoryview(raw)[end + 1:]
+    if (not isinstance(head, dict) or head.get("kind") != kind or head.get("key") != key_
+            or not isinstance(head.get("arrays"), list) or head.get("sha256") != _digest(head, payload)):
+        return None
+    out: dict[str, np.ndarray] = {}
+    offset = 0
+    for spec in head["arrays"]:
+        if not isinstance(spec, dict):
+            return None
+        name, dtype, shape = spec.get("name"), spec.get("dtype"), spec.get("shape")
+        if (not isinstance(name, str) or name in out or dtype not in _DTYPES or not isinstance(shape, list)
+                or not all(type(s) is int and s >= 0 for s in shape)):
+            return None
+        count = math.prod(shape)
+        if offset + 8 * count > len(payload):
+            return None
+        out[name] = np.frombuffer(payload, dtype=dtype, count=count, offset=offset).reshape(shape).astype(dtype[1:])
+        offset += 8 * count
+    return out if offset == len(payload) else None
