@@ -17,11 +17,12 @@ import pytest
 
 from riapc import cli
 from riapc.experiments import run
+from riapc.report import timing
 
 ROOT = Path(__file__).resolve().parent.parent
 SPAN = (4.75, 4.95)
 TIMING = {"wall_s", "wall_s_total", "realtime_factor", "jobs", "out", "files", "figures",
-          "step_us_median", "step_us_p99", "step_us_max"}
+          "step_us_median", "step_us_p99", "step_us_max", "time_s"}
 
 
 def _strip(doc: object) -> object:
@@ -39,9 +40,9 @@ def _same_outputs(a: Path, b: Path) -> None:
         x, y = (a / name), (b / name)
         if name == "summary.json":
             assert _strip(json.loads(x.read_text())) == _strip(json.loads(y.read_text()))
-        elif name == "summary.md":  # the last column is the wall time
-            assert [r.rsplit("|", 2)[0] for r in x.read_text().splitlines()] == \
-                   [r.rsplit("|", 2)[0] for r in y.read_text().splitlines()]
+        elif name == "summary.md":  # the runs' table (its last column is the wall time), not the timing table after it
+            assert [r.rsplit("|", 2)[0] for r in x.read_text().split("\n\n")[0].splitlines()] == \
+                   [r.rsplit("|", 2)[0] for r in y.read_text().split("\n\n")[0].splitlines()]
         else:
             assert x.read_bytes() == y.read_bytes(), name
 
@@ -73,6 +74,16 @@ def test_cli_reports_wall_time_and_realtime_factor(tmp_path: Path, capsys: pytes
     assert doc["jobs"] == 2 and doc["wall_s_total"] > 0
     assert doc["realtime_factor"] == pytest.approx(0.2 / doc["wall_s_total"], rel=1e-9)
     assert f"{doc['realtime_factor']:.2f} x real time" in printed and "0.2 s simulated" in printed
+    # where the time went (issue 22): every phase, in the JSON, the summary.md and the last lines printed
+    times = doc["time_s"]
+    assert list(times) == ["references", "fmus", "runs", "figures", "other", "total"]
+    assert all(v >= 0.0 for v in times.values()) and times["runs"] > 0.0
+    # the phases telescope to the total: each lap is exact (Sterbenz: readings within a factor 2), their sum rounds <= 5 eps
+    assert sum(v for k, v in times.items() if k != "total") == pytest.approx(times["total"], rel=1e-12, abs=1e-12)
+    assert times["total"] >= doc["wall_s_total"]  # the CLI's laps start before the scenarios are loaded
+    table = timing.format_timing(times, 2, 2)
+    assert printed.rstrip().endswith(table) and (out / "summary.md").read_text().rstrip().endswith(table)
+    assert "| runs (2 on 2 processes) |" in table and "| total |" in table
     with pytest.raises(run.RunnerError, match="--jobs"):
         run.run_scenarios(["nominal"], engine="library", out=tmp_path / "x", jobs=0)
     assert cli.main(["run", "--jobs", "0", "--engine", "library", "--out", str(tmp_path / "y")]) == 2

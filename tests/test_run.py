@@ -13,7 +13,7 @@ import pytest
 
 from riapc import cli
 from riapc.experiments import engines, fmus, run, scenario
-from riapc.report import tables
+from riapc.report import tables, timing
 from riapc.report.atomic import write_atomic
 from riapc.sim.simulate import DivergenceError
 
@@ -68,8 +68,9 @@ def test_summary_json(lib_run: tuple[Path, dict]) -> None:
 
 def test_summary_md_and_csv(lib_run: tuple[Path, dict]) -> None:
     out, doc = lib_run
-    md = (out / "summary.md").read_text().strip().splitlines()
-    assert len(md) == 2 + 6
+    runs_md, times_md = (out / "summary.md").read_text().strip().split("\n\n")  # the runs, then where the time went
+    md = runs_md.splitlines()
+    assert len(md) == 2 + 6 and times_md == timing.format_timing(doc["time_s"], 6, doc["jobs"])
     assert "max \\|e\\| j2" in md[0] and "growth j3" in md[0] and "rho_max" in md[0] and "wall" in md[0]
     assert md == tables.format_summary(doc).splitlines()
     cols = tables.trace_columns(6)

@@ -35,6 +35,7 @@ from riapc.report import plots
 from riapc.report.atomic import unusable_dir, write_atomic
 from riapc.report.progress import RunsProgress
 from riapc.report.tables import format_summary, json_safe, trace_table
+from riapc.report.timing import Laps, format_timing
 
 __all__ = ["RunnerError", "FmuScenarioError", "DEFAULT_SCENARIOS", "load_scenarios", "run_scenarios", "run_record",
            "default_jobs", "main"]
@@ -127,6 +128,7 @@ def run_scenarios(
     fmus: tuple[str | Path, str | Path] | None = None,
     jobs: int = 1,
     fmu: str = "python",
+    laps: Laps | None = None,
 ) -> dict[str, Any]:
     """Run every controller on each scenario and write the results into ``out``.
 
@@ -152,18 +154,23 @@ def run_scenarios(
     jobs : int
         Runs at a time, on worker processes (:func:`riapc.experiments.batch.run_batch`); 1 runs
         them one after the other in this process.  The files and numbers do not depend on it.
+    laps : Laps, optional
+        The caller's lap timer (:class:`riapc.report.timing.Laps`, started before it loaded the
+        scenarios); default one started here.
 
     Returns
     -------
     dict
         The summary document ``{"engine", "fmu", "provenance", "out", "runs": [...], "files", "figures",
-        "jobs", "wall_s_total", "realtime_factor"}``: ``fmu`` is the FMU kind ("python" or
+        "jobs", "wall_s_total", "realtime_factor", "time_s"}``: ``fmu`` is the FMU kind ("python" or
         "native", None for the library engine), ``provenance`` the run-independent part of how
         the results were made (:func:`riapc.experiments.provenance.provenance`: riapc's version
         and git commit, the platform, the package versions); each run is a :func:`run_record` (in the order
         scenario by scenario, controller by controller, whatever order they ended in);
         ``wall_s_total`` [s] is the wall time of this call, ``realtime_factor`` the simulated
-        seconds of every run over it.  CSVs are written as the runs end, the summary once at the
+        seconds of every run over it; ``time_s`` where the wall time went [s] (:meth:`riapc.report.timing.Laps.seconds`:
+        ``references``, ``fmus``, ``runs``, ``figures``, ``other``, ``total``, the last from the start
+        of ``laps``).  CSVs are written as the runs end, the summary once at the
         end (a batch interrupted by Ctrl-C writes none).
 
     Raises
@@ -172,11 +179,13 @@ def run_scenarios(
         Before anything is run or written (also for an ``out`` that cannot be written).
     """
     wall = time.perf_counter()
+    laps = laps if laps is not None else Laps()
     if engine not in ENGINES:
         raise RunnerError(f"engine: expected one of {ENGINES}, got {engine!r}")
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise RunnerError(f"--jobs: expected an integer >= 1, got {jobs!r}")
     loaded = [s if isinstance(s, scen.Scenario) else scen.load(s) for s in (scenarios or DEFAULT_SCENARIOS)]
+    laps.mark("references")
     names = [s.name for s in loaded]
     if len(set(names)) != len(names):
         raise RunnerError(f"scenarios: repeated scenario names {names}; their output files would collide")
@@ -199,6 +208,7 @@ def run_scenarios(
         variables = (fmu_variable_names(c_fmu), fmu_variable_names(p_fmu))
         for sc, c in items:
             fmu_parameters(sc, c, *variables)
+    laps.mark("fmus")
     out.mkdir(parents=True, exist_ok=True)
     labels = [f"{sc.name}/{tag}" for (sc, _), tag in zip(items, tags)]
     display = RunsProgress(labels, [steps_of(sc) for sc, _ in items], enabled=progress)
@@ -215,6 +225,7 @@ def run_scenarios(
         run_batch(items, spec, finished, jobs=jobs, on_progress=display.update if progress else None)
     finally:
         display.close()
+    laps.mark("runs")
     doc: dict[str, Any] = {"engine": engine, "fmu": kind, "provenance": provenance(), "out": str(out), "runs": [],
                            "files": [], "figures": []}
     for i, (sc, name) in enumerate(items):
@@ -223,10 +234,12 @@ def run_scenarios(
     if figures:  # keyed by the variant label (the controller's name unless a [[variant]] says otherwise)
         traces = {(sc.name, tags[i]): done[i].trace for i, (sc, _) in enumerate(items)}
         doc["figures"] = [str(p) for p in plots.run_figures(loaded, traces, out)]
+    laps.mark("figures")
     total = time.perf_counter() - wall
     sim = sum(r["sim_s"] for r in doc["runs"])
-    doc.update(jobs=min(jobs, len(items)), wall_s_total=total, realtime_factor=sim / total if total > 0 else None)
-    write_atomic(out / "summary.md", format_summary(doc) + "\n")
+    doc.update(jobs=min(jobs, len(items)), wall_s_total=total, realtime_factor=sim / total if total > 0 else None,
+               time_s=laps.seconds())
+    write_atomic(out / "summary.md", format_summary(doc) + "\n\n" + format_timing(doc["time_s"], len(items), doc["jobs"]) + "\n")
     write_atomic(out / "summary.json", json.dumps(json_safe(doc), indent=2))
     return doc
 
@@ -238,6 +251,7 @@ def main(args: argparse.Namespace) -> int:
     ``t_start``, ``t_stop``, ``quiet``, ``jobs`` (None: :func:`default_jobs`), ``set`` (list of
     ``name=value``: controller settings of every scenario, parsed by :func:`riapc.control.schema.parse`).
     """
+    laps = Laps()  # where the time went: from here, the scenarios' references included
     scenarios = load_scenarios(args.scenario or None, getattr(args, "t_start", None), getattr(args, "t_stop", None))
     changes = {}
     if getattr(args, "interpolation", None):  # core = "auto" (the default) runs the tail on the numpy core
@@ -264,13 +278,14 @@ def main(args: argparse.Namespace) -> int:
     jobs = getattr(args, "jobs", None)
     jobs = default_jobs() if jobs is None else jobs
     doc = run_scenarios(scenarios, args.controller, Path(args.out), engine=args.engine, progress=not args.quiet,
-                        jobs=jobs, fmu=fmu)
+                        jobs=jobs, fmu=fmu, laps=laps)
     print(format_summary(doc))
     out = Path(args.out)
     print(f"wrote {out / 'summary.json'}, {out / 'summary.md'}, {len(doc['files'])} CSV and {len(doc['figures'])} PNG files into {out}")
     sim = sum(r["sim_s"] for r in doc["runs"])
     print(f"{len(doc['runs'])} runs, {sim:.1f} s simulated in {doc['wall_s_total']:.1f} s wall on {doc['jobs']} "
           f"process(es): {doc['realtime_factor']:.2f} x real time")
+    print(format_timing(doc["time_s"], len(doc["runs"]), doc["jobs"]))
     bad = [f"{r['scenario']}/{r['variant']}" for r in doc["runs"] if r.get("diverged")]
     if bad:
         print(f"riapc run: {len(bad)} run(s) diverged: {', '.join(bad)}; their partial traces are in {out} "
