@@ -4,10 +4,20 @@ trajectories of :mod:`riapc.model.trajectory`.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 
 __all__ = ["FrameIK"]
+
+_EYE6 = np.eye(6)
+_EYE6.setflags(write=False)
+
+
+def _norm(v: np.ndarray) -> float:
+    """``np.linalg.norm(v)`` of a 1-D float64 array, the same arithmetic (``sqrt(v.dot(v))``) without its checks."""
+    return math.sqrt(v.dot(v))
 
 
 class FrameIK:
@@ -29,7 +39,7 @@ class FrameIK:
         model, data = self.model, self.data
         q = q0.copy()
         err = self.error(q, target)
-        nerr = float(np.linalg.norm(err))
+        nerr = _norm(err)
         lam = self.damping
         for _ in range(max_iter):
             if nerr < self.tol:
@@ -37,15 +47,15 @@ class FrameIK:
             J = pin.computeFrameJacobian(model, data, q, self.fid, pin.LOCAL)
             # d/dq log6(M^-1 T) = -Jlog6(T^-1 M) J_local  (Pinocchio's IK example)
             Jt = -pin.Jlog6(target.actInv(data.oMf[self.fid])) @ J
-            A = Jt @ Jt.T + lam * np.eye(6)
+            A = Jt @ Jt.T + lam * _EYE6
             dq = -Jt.T @ np.linalg.solve(A, err)
             # limit the step (far-away seeds), then accept if the error decreases
-            step = float(np.max(np.abs(dq)))
+            step = float(np.abs(dq).max())
             if step > 0.5:
                 dq *= 0.5 / step
             q_new = pin.integrate(model, q, dq)
             err_new = self.error(q_new, target)
-            n_new = float(np.linalg.norm(err_new))
+            n_new = _norm(err_new)
             if n_new < nerr:
                 q, err, nerr = q_new, err_new, n_new
                 lam = max(lam * 0.1, self.damping)

@@ -273,6 +273,8 @@ def pick_and_place(
     qdd = np.zeros((N, n))
     zero = np.zeros(n)
     fid = ik.fid
+    twist = np.hstack([v, np.zeros((N, 3))])  # task velocity and acceleration: linear, angular 0
+    dtwist = np.hstack([a, np.zeros((N, 3))])
     waypoint_q = q_prev
     for k in range(N):
         if seg[k] < 0:
@@ -295,15 +297,13 @@ def pick_and_place(
         # differential IK (task velocity: linear p_dot, angular 0, in LOCAL_WORLD_ALIGNED)
         J = pin.computeFrameJacobian(model, data, qk, fid, pin.LOCAL_WORLD_ALIGNED)
         Jinv = np.linalg.inv(J) if n == 6 else np.linalg.pinv(J)
-        xdot = np.concatenate([v[k], np.zeros(3)])
-        qdk = Jinv @ xdot
+        qdk = Jinv @ twist[k]
         pin.forwardKinematics(model, data, qk, qdk, zero)
         pin.updateFramePlacements(model, data)
         bias = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL_WORLD_ALIGNED).vector
-        xddot = np.concatenate([a[k], np.zeros(3)])
         q[k] = qk
         qd[k] = qdk
-        qdd[k] = Jinv @ (xddot - bias)
+        qdd[k] = Jinv @ (dtwist[k] - bias)
         q_prev = qk
 
     margin = 1e-9
