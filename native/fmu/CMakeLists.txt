@@ -1,5 +1,6 @@
 # The native FMUs of issue 13 (docs/native_fmu.md): RIAPCController.so and PUMA560Plant.so, the
-# FMI 2.0 Co-Simulation binaries of dist/native/*.fmu.  Included by the root CMakeLists.txt
+# FMI 2.0 and FMI 3.0 Co-Simulation binaries of dist/native/*.fmu and dist/native-fmi3/*.fmu (one
+# binary exports both APIs, issue 21).  Included by the root CMakeLists.txt
 # (add_subdirectory(native/fmu), after riapc_core), so `pip install .` builds them next to
 # riapc._native; `riapc build` (riapc/fmi/native_build.py) only zips them with the resources.
 #
@@ -50,8 +51,10 @@ else()
 endif()
 
 # ---- the two FMU binaries: the FMI layer (compiled once, an object library) + each model's sources
-add_library(riapc_fmu_common OBJECT src/fmi2_api.cpp src/slave.cpp src/slave_state.cpp src/resources.cpp)
-target_include_directories(riapc_fmu_common PRIVATE fmi2 src)
+# fmi2_api.cpp and fmi3_api.cpp (+ fmi3_support.cpp): both APIs from the same binaries (docs/native_fmu.md, FMI 3.0).
+add_library(riapc_fmu_common OBJECT src/fmi2_api.cpp src/fmi3_api.cpp src/fmi3_support.cpp src/slave.cpp src/slave_state.cpp
+  src/resources.cpp)
+target_include_directories(riapc_fmu_common PRIVATE fmi2 fmi3 src)
 target_link_libraries(riapc_fmu_common PRIVATE ${_fmu_core})
 set_target_properties(riapc_fmu_common PROPERTIES POSITION_INDEPENDENT_CODE ON CXX_VISIBILITY_PRESET hidden
   VISIBILITY_INLINES_HIDDEN ON)
@@ -66,7 +69,7 @@ endfunction()
 riapc_fmu_options(riapc_fmu_common)
 function(riapc_fmu_binary id)  # id = the modelIdentifier; ARGN = the model's own sources
   add_library(${id} SHARED $<TARGET_OBJECTS:riapc_fmu_common> ${ARGN})
-  target_include_directories(${id} PRIVATE fmi2 src)
+  target_include_directories(${id} PRIVATE fmi2 fmi3 src)
   target_link_libraries(${id} PRIVATE ${_fmu_core} riapc_pinocchio)
   riapc_fmu_options(${id})
   target_link_options(${id} PRIVATE -Wl,--no-undefined -Wl,--exclude-libs,ALL)

@@ -9,7 +9,7 @@
 #
 # The same sources and the same floating-point flags as native/fmu/CMakeLists.txt (x86-64-v2,
 # -ffp-contract=off), linked with static libstdc++/libgcc/winpthread: each DLL imports only
-# Windows system DLLs and exports the undecorated fmi2* names.
+# Windows system DLLs and exports the undecorated fmi2* and fmi3* names.
 cmake_minimum_required(VERSION 3.18)
 project(riapc_fmu_cross LANGUAGES CXX)
 
@@ -62,10 +62,10 @@ target_compile_options(riapc_cross_core PRIVATE -O3 ${_opts})
 riapc_no_exports(riapc_cross_core)
 
 set(_fmu_src ${_native}/fmu/src)
-# The FMI layer, compiled once for both binaries (fmi2_api.cpp: the exported fmi2* functions).
-add_library(riapc_cross_common OBJECT ${_fmu_src}/fmi2_api.cpp ${_fmu_src}/slave.cpp ${_fmu_src}/slave_state.cpp
-  ${_fmu_src}/resources.cpp)
-target_include_directories(riapc_cross_common PRIVATE ${_native}/fmu/fmi2 ${_fmu_src})
+# The FMI layer, compiled once for both binaries (fmi2_api.cpp, fmi3_api.cpp: the exported fmi2* and fmi3* functions).
+add_library(riapc_cross_common OBJECT ${_fmu_src}/fmi2_api.cpp ${_fmu_src}/fmi3_api.cpp ${_fmu_src}/fmi3_support.cpp
+  ${_fmu_src}/slave.cpp ${_fmu_src}/slave_state.cpp ${_fmu_src}/resources.cpp)
+target_include_directories(riapc_cross_common PRIVATE ${_native}/fmu/fmi2 ${_native}/fmu/fmi3 ${_fmu_src})
 target_link_libraries(riapc_cross_common PRIVATE riapc_cross_core)
 target_compile_options(riapc_cross_common PRIVATE -O2 ${_opts})
 # The plant's model (Pinocchio's ABA under RK4), a library for the same reason as the core.
@@ -81,7 +81,7 @@ function(riapc_cross_fmu id)  # id = the modelIdentifier; ARGN = the model's own
   target_link_libraries(${id} PRIVATE riapc_cross_core)
   target_compile_options(${id} PRIVATE -O2 ${_opts})
   # -static: libstdc++, libgcc and winpthread linked in; -s: no symbol table (half the size).  Exported:
-  # the fmi2* functions only (FMI2_Export = __declspec(dllexport)), undecorated (x64 has one calling convention).
+  # the fmi2* and fmi3* functions only (FMI2_Export, FMI3_Export = __declspec(dllexport)), undecorated (x64 has one calling convention).
   target_link_options(${id} PRIVATE -static -s -Wl,--exclude-all-symbols -Wl,--no-undefined)
   set_target_properties(${id} PROPERTIES PREFIX "" OUTPUT_NAME "${id}"
     RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}/fmu_bin" LIBRARY_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}/fmu_bin")

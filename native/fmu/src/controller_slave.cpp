@@ -334,8 +334,8 @@ class ControllerSlave final : public Slave {
 }  // namespace
 
 std::unique_ptr<Slave> create_slave(const std::string& instance, const std::string& resources, const char* guid,
-                                    const fmi2CallbackFunctions* cb, bool logging, std::string& error) {
-  return create_checked<ControllerSlave>(instance, resources, guid, cb, logging, error, load);
+                                    const fmi2CallbackFunctions* cb, bool logging, std::string& error, int api) {
+  return create_checked<ControllerSlave>(instance, resources, guid, cb, logging, error, load, api);
 }
 
 }  // namespace riapc_fmu

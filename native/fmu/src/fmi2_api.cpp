@@ -13,12 +13,6 @@
 #include "fmi2Functions.h"
 #include "slave.hpp"
 
-namespace riapc_fmu {
-/// Defined by the model: a new slave, or nullptr with `error` set (reported by fmi2Instantiate).
-std::unique_ptr<Slave> create_slave(const std::string& instance, const std::string& resources, const char* guid,
-                                    const fmi2CallbackFunctions* cb, bool logging, std::string& error);
-}  // namespace riapc_fmu
-
 namespace {
 
 using riapc_fmu::Call;
@@ -101,7 +95,7 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
     comp->callbacks = *functions;
     std::string error;
     comp->slave = riapc_fmu::create_slave(name, fmuResourceLocation ? fmuResourceLocation : "", fmuGUID, &comp->callbacks,
-                                          loggingOn != fmi2False, error);
+                                          loggingOn != fmi2False, error, 2);
     if (!comp->slave) {
       host_log(functions, name, fmi2Error, "fmi2Instantiate: " + error);
       return nullptr;

@@ -253,8 +253,8 @@ class PlantSlave final : public Slave {
 }  // namespace
 
 std::unique_ptr<Slave> create_slave(const std::string& instance, const std::string& resources, const char* guid,
-                                    const fmi2CallbackFunctions* cb, bool logging, std::string& error) {
-  return create_checked<PlantSlave>(instance, resources, guid, cb, logging, error, load);
+                                    const fmi2CallbackFunctions* cb, bool logging, std::string& error, int api) {
+  return create_checked<PlantSlave>(instance, resources, guid, cb, logging, error, load, api);
 }
 
 }  // namespace riapc_fmu

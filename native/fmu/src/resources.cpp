@@ -114,6 +114,17 @@ std::string uri_to_path(const char* uri) {
   return s;
 }
 
+std::string plain_path(const char* path) {
+  if (path == nullptr || *path == '\0') throw ResourceError("resourcePath is NULL or empty (this FMU needs its resources/ folder)");
+  std::string s(path);
+#ifdef _WIN32
+  while (s.size() > 1 && (s.back() == '/' || s.back() == '\\') && s[s.size() - 2] != ':') s.pop_back();
+#else
+  while (s.size() > 1 && s.back() == '/') s.pop_back();
+#endif
+  return s;
+}
+
 std::string repr(double x) {
   if (std::isnan(x)) return "nan";
   if (std::isinf(x)) return x > 0 ? "inf" : "-inf";
@@ -177,7 +188,8 @@ VariableMap read_variables(const std::string& path) {
   Lines r(path);
   VariableMap m;
   r.expect("riapc-fmu-variables");
-  r.integer("format version", 2, 2);  // riapc.fmi.native_build.VARIABLES_FORMAT
+  // 2: an FMI 2.0 FMU's (riapc.fmi.native_build.VARIABLES_FORMAT), 3: an FMI 3.0 FMU's (docs/native_fmu.md)
+  const int format = static_cast<int>(r.integer("format version", 2, 3));
   r.done();
   r.expect("model");
   m.model = r.word("model identifier");
@@ -185,12 +197,26 @@ VariableMap read_variables(const std::string& path) {
   r.expect("kind");
   m.kind = r.word("kind");
   r.done();
+  if (format == 3) {
+    r.expect("fmi");
+    m.fmi = static_cast<int>(r.integer("FMI version", 3, 3));
+    r.done();
+  }
   r.expect("guid");
   m.guid = r.word("guid");
   r.done();
   r.expect("joints");
   m.joints = static_cast<int>(r.integer("joint count", 1, 1000));
   r.done();
+  if (format == 3) {
+    r.expect("time");
+    m.time_vr = static_cast<unsigned>(r.integer("value reference of time", 0, 0xFFFFFFFFL));
+    r.done();
+    r.expect("n_joints");
+    m.n_joints_vr = static_cast<unsigned>(r.integer("value reference of n_joints", 0, 0xFFFFFFFFL));
+    r.done();
+    if (m.n_joints_vr == m.time_vr) r.fail("time and n_joints have the same value reference");
+  }
   while (true) {
     if (!r.next()) r.fail("unexpected end of file, expected 'end'");
     if (r.key() == "end") break;
@@ -275,10 +301,26 @@ VariableMap read_variables(const std::string& path) {
         v.choices.push_back(std::to_string(x));
       }
     }
+    if (format == 3) {
+      v.vr3 = static_cast<unsigned>(r.integer("FMI 3.0 value reference", 0, 0xFFFFFFFFL));
+      if (v.vr3 == m.time_vr || v.vr3 == m.n_joints_vr)
+        r.fail(v.name + ": value reference " + std::to_string(v.vr3) + " is that of time or n_joints");
+      auto it = m.by_vr3.find(v.vr3);
+      if (it != m.by_vr3.end()) {  // an element of the array before it: same base name, type, causality, next element
+        const ScalarVar& first = m.vars[static_cast<std::size_t>(it->second.front())];
+        const ScalarVar& last = m.vars[static_cast<std::size_t>(it->second.back())];
+        if (first.base != v.base || first.type != v.type || first.causality != v.causality || v.element != last.element + 1 ||
+            it->second.back() + 1 != static_cast<int>(m.vars.size()))
+          r.fail(v.name + ": value reference " + std::to_string(v.vr3) + " is already " + first.name + "'s (not the next element of the same array)");
+      } else if (v.element > 0) {
+        r.fail(v.name + ": an array's first element must have element 0");
+      }
+    }
     r.done();
     if (m.by_vr.count(v.vr)) r.fail("value reference " + std::to_string(v.vr) + " is declared twice");
     v.slot = m.count[static_cast<int>(v.type)]++;
     m.by_vr[v.vr] = static_cast<int>(m.vars.size());
+    if (format == 3) m.by_vr3[v.vr3].push_back(static_cast<int>(m.vars.size()));
     m.vars.push_back(std::move(v));
   }
   if (m.vars.empty()) r.fail("no variables");

@@ -3,7 +3,9 @@
 //
 //   variables.txt   the interface table (riapc.fmi.interfaces), one scalar per line: value
 //                   reference, name, type, causality, variability, feeds, element, start, range,
-//                   unit, choices (an enumeration: name=value items).  The C++ never hard-codes a value reference: it finds each
+//                   unit, choices (an enumeration: name=value items); format 2 (FMI 2.0 FMUs) or
+//                   3 (FMI 3.0 FMUs: the scalar's index, then the FMI 3.0 value reference of its
+//                   array last, and the value references of `time` and `n_joints`).  The C++ never hard-codes a value reference: it finds each
 //                   variable by its `feeds` key (the table's routing: "step.q", "settings.horizon").
 //   model.txt       the arm (riapc.control.native.model_text of the pin.Model)
 //   settings.txt    ControllerSettings() (riapc.control.native.settings_text), controller only
@@ -52,14 +54,18 @@ struct ScalarVar {
   // An enumeration (an Integer with `name=value` choices): its items in table order; empty when not one.
   std::vector<std::pair<std::string, int>> items;
   int slot = 0;          // index into the value store of its type
+  unsigned vr3 = 0;      // format 3: the FMI 3.0 value reference of the (array) variable it is an element of
 };
 
 /// resources/variables.txt.
 struct VariableMap {
   std::string model;     // modelIdentifier
   std::string kind;      // "controller" or "plant"
-  std::string guid;
+  std::string guid;      // FMI 3.0: the instantiationToken
+  int fmi = 2;           // the FMI version the file is for: 2 (format 2) or 3 (format 3)
   int joints = 0;
+  unsigned time_vr = 0, n_joints_vr = 0;   // format 3: the FMI 3.0 value references of `time`, `n_joints`
+  std::map<unsigned, std::vector<int>> by_vr3;  // format 3: vr3 -> its scalars (indices into vars), element order
   std::vector<ScalarVar> vars;             // value-reference order
   std::map<unsigned, int> by_vr;           // vr -> index into vars
   int count[4] = {0, 0, 0, 0};             // scalars per Type
@@ -99,6 +105,9 @@ ReferenceFile read_reference(const std::string& path);
 
 /// Whole file as a string; throws ResourceError naming the file when it cannot be read.
 std::string read_file(const std::string& path);
+
+/// FMI 3.0's resourcePath (a plain path, with a trailing separator) -> folder path without it.
+std::string plain_path(const char* path);
 
 /// fmuResourceLocation (a file: URI, or a plain path) -> folder path without a trailing '/'.
 std::string uri_to_path(const char* uri);

@@ -1,4 +1,4 @@
-// The FMI 2.0 Co-Simulation life cycle of both native FMUs (see slave.hpp).
+// The Co-Simulation life cycle of both native FMUs, FMI 2.0 and 3.0 (see slave.hpp).
 #include "slave.hpp"
 
 #include <algorithm>
@@ -13,6 +13,18 @@ const char* mode_name(Mode m) {
     case Mode::initialization: return "initializationMode";
     case Mode::stepping: return "stepComplete";
     case Mode::terminated: return "terminated";
+    case Mode::configuration: return "configurationMode";  // (FMI 3.0 only: mode_name3)
+  }
+  return "?";
+}
+
+const char* mode_name3(Mode m) {
+  switch (m) {
+    case Mode::instantiated: return "Instantiated";
+    case Mode::initialization: return "Initialization Mode";
+    case Mode::stepping: return "Step Mode";
+    case Mode::terminated: return "Terminated";
+    case Mode::configuration: return "Configuration Mode";
   }
   return "?";
 }
@@ -30,39 +42,40 @@ struct CallRow {
   Call call;
   const char* name;
   unsigned mask;
+  const char* name3;  // FMI 3.0's function (messages of an FMI 3.0 instance; its masks are fmi3_api.cpp's)
 };
 constexpr CallRow kCalls[] = {
-    {Call::SetDebugLogging, "fmi2SetDebugLogging", I | N | S | T},
-    {Call::SetupExperiment, "fmi2SetupExperiment", I},
-    {Call::EnterInitializationMode, "fmi2EnterInitializationMode", I},
-    {Call::ExitInitializationMode, "fmi2ExitInitializationMode", N},
-    {Call::Terminate, "fmi2Terminate", S},  // not from initializationMode (FMI 2.0; the Reference FMUs)
-    {Call::Reset, "fmi2Reset", I | N | S | T},
-    {Call::GetReal, "fmi2GetReal", N | S | T},
-    {Call::GetInteger, "fmi2GetInteger", N | S | T},
-    {Call::GetBoolean, "fmi2GetBoolean", N | S | T},
-    {Call::GetString, "fmi2GetString", N | S | T},
-    {Call::SetReal, "fmi2SetReal", I | N | S},  // which variables in which state: Slave::check_set
-    {Call::SetInteger, "fmi2SetInteger", I | N | S},
-    {Call::SetBoolean, "fmi2SetBoolean", I | N | S},
-    {Call::SetString, "fmi2SetString", I | N | S},
-    {Call::GetFMUstate, "fmi2GetFMUstate", I | N | S | T},
-    {Call::SetFMUstate, "fmi2SetFMUstate", I | N | S | T},
-    {Call::FreeFMUstate, "fmi2FreeFMUstate", I | N | S | T},
-    {Call::SerializedFMUstateSize, "fmi2SerializedFMUstateSize", I | N | S | T},
-    {Call::SerializeFMUstate, "fmi2SerializeFMUstate", I | N | S | T},
-    {Call::DeSerializeFMUstate, "fmi2DeSerializeFMUstate", I | N | S | T},
-    {Call::GetDirectionalDerivative, "fmi2GetDirectionalDerivative", N | S | T},
-    {Call::SetRealInputDerivatives, "fmi2SetRealInputDerivatives", I | N | S},
-    {Call::GetRealOutputDerivatives, "fmi2GetRealOutputDerivatives", S | T},
-    {Call::DoStep, "fmi2DoStep", S},
-    {Call::CancelStep, "fmi2CancelStep", I | N | S | T},  // answers fmi2Error itself: there is never a pending step
-    {Call::GetStatus, "fmi2GetStatus", S | T},
-    {Call::GetRealStatus, "fmi2GetRealStatus", S | T},
-    {Call::GetIntegerStatus, "fmi2GetIntegerStatus", S | T},
-    {Call::GetBooleanStatus, "fmi2GetBooleanStatus", S | T},
-    {Call::GetStringStatus, "fmi2GetStringStatus", S | T},
-    {Call::FreeInstance, "fmi2FreeInstance", I | N | S | T},
+    {Call::SetDebugLogging, "fmi2SetDebugLogging", I | N | S | T, "fmi3SetDebugLogging"},
+    {Call::SetupExperiment, "fmi2SetupExperiment", I, "fmi3EnterInitializationMode"},
+    {Call::EnterInitializationMode, "fmi2EnterInitializationMode", I, "fmi3EnterInitializationMode"},
+    {Call::ExitInitializationMode, "fmi2ExitInitializationMode", N, "fmi3ExitInitializationMode"},
+    {Call::Terminate, "fmi2Terminate", S, "fmi3Terminate"},  // not from initializationMode (FMI 2.0; the Reference FMUs)
+    {Call::Reset, "fmi2Reset", I | N | S | T, "fmi3Reset"},
+    {Call::GetReal, "fmi2GetReal", N | S | T, "fmi3GetFloat64"},
+    {Call::GetInteger, "fmi2GetInteger", N | S | T, "fmi3GetInt32"},
+    {Call::GetBoolean, "fmi2GetBoolean", N | S | T, "fmi3GetBoolean"},
+    {Call::GetString, "fmi2GetString", N | S | T, "fmi3GetString"},
+    {Call::SetReal, "fmi2SetReal", I | N | S, "fmi3SetFloat64"},  // which variables in which state: Slave::check_set
+    {Call::SetInteger, "fmi2SetInteger", I | N | S, "fmi3SetInt32"},
+    {Call::SetBoolean, "fmi2SetBoolean", I | N | S, "fmi3SetBoolean"},
+    {Call::SetString, "fmi2SetString", I | N | S, "fmi3SetString"},
+    {Call::GetFMUstate, "fmi2GetFMUstate", I | N | S | T, "fmi3GetFMUState"},
+    {Call::SetFMUstate, "fmi2SetFMUstate", I | N | S | T, "fmi3SetFMUState"},
+    {Call::FreeFMUstate, "fmi2FreeFMUstate", I | N | S | T, "fmi3FreeFMUState"},
+    {Call::SerializedFMUstateSize, "fmi2SerializedFMUstateSize", I | N | S | T, "fmi3SerializedFMUStateSize"},
+    {Call::SerializeFMUstate, "fmi2SerializeFMUstate", I | N | S | T, "fmi3SerializeFMUState"},
+    {Call::DeSerializeFMUstate, "fmi2DeSerializeFMUstate", I | N | S | T, "fmi3DeserializeFMUState"},
+    {Call::GetDirectionalDerivative, "fmi2GetDirectionalDerivative", N | S | T, "fmi3GetDirectionalDerivative"},
+    {Call::SetRealInputDerivatives, "fmi2SetRealInputDerivatives", I | N | S, nullptr},
+    {Call::GetRealOutputDerivatives, "fmi2GetRealOutputDerivatives", S | T, "fmi3GetOutputDerivatives"},
+    {Call::DoStep, "fmi2DoStep", S, "fmi3DoStep"},
+    {Call::CancelStep, "fmi2CancelStep", I | N | S | T, nullptr},  // answers fmi2Error itself: there is never a pending step
+    {Call::GetStatus, "fmi2GetStatus", S | T, nullptr},
+    {Call::GetRealStatus, "fmi2GetRealStatus", S | T, nullptr},
+    {Call::GetIntegerStatus, "fmi2GetIntegerStatus", S | T, nullptr},
+    {Call::GetBooleanStatus, "fmi2GetBooleanStatus", S | T, nullptr},
+    {Call::GetStringStatus, "fmi2GetStringStatus", S | T, nullptr},
+    {Call::FreeInstance, "fmi2FreeInstance", I | N | S | T, "fmi3FreeInstance"},
 };
 
 const CallRow& row(Call c) {
@@ -117,9 +130,17 @@ std::string value_repr(const ScalarVar& v, const Values& vals) {
 }  // namespace
 
 const char* call_name(Call c) { return row(c).name; }
+const char* call_name3(Call c) { return row(c).name3; }
+
+const char* Slave::fn(Call c) const {
+  const CallRow& r = row(c);
+  return api_ == 3 && r.name3 != nullptr ? r.name3 : r.name;
+}
 
 Slave::Slave(std::string instance_name, const fmi2CallbackFunctions* cb, bool logging, std::shared_ptr<const VariableMap> vars)
-    : instance_(clip(instance_name)), instance_name_(std::move(instance_name)), cb_(cb), logging_(logging), vars_(std::move(vars)) {
+    : instance_(clip(instance_name)), instance_name_(std::move(instance_name)), cb_(cb), logging_(logging), vars_(std::move(vars)),
+      api_(vars_->fmi) {
+  init_error_ = not_initialised();
   fill_starts();
   for (const ScalarVar& v : vars_->vars)
     if (v.type == Type::Real && v.causality == Causality::output) real_outputs_.push_back(&v);
@@ -177,12 +198,13 @@ fmi2Status Slave::allowed(Call call) const {
 
 // ------------------------------------------------------------------ life cycle
 fmi2Status Slave::set_debug_logging(fmi2Boolean on, size_t n, const fmi2String categories[]) {
-  if (n > 0 && categories == nullptr) return fail(fmi2Error, "fmi2SetDebugLogging: categories is NULL");
+  const std::string call = fn(Call::SetDebugLogging);
+  if (n > 0 && categories == nullptr) return fail(fmi2Error, call + ": categories is NULL");
   for (size_t k = 0; k < n; ++k) {
     bool known = false;
     for (const char* c : kCategories) known = known || (categories[k] != nullptr && std::strcmp(categories[k], c) == 0);
     if (!known)
-      return fail(fmi2Error, std::string("fmi2SetDebugLogging: unknown log category '") +
+      return fail(fmi2Error, call + ": unknown log category '" +
                                  (categories[k] ? clip(categories[k]) : "(null)") +
                                  "' (known: logStatusWarning, logStatusDiscard, logStatusError, logStatusFatal, logAll)");
   }
@@ -191,9 +213,10 @@ fmi2Status Slave::set_debug_logging(fmi2Boolean on, size_t n, const fmi2String c
 }
 
 fmi2Status Slave::setup_experiment(fmi2Boolean, fmi2Real, fmi2Real start, fmi2Boolean stop_defined, fmi2Real stop) {
-  if (!std::isfinite(start)) return fail(fmi2Error, "fmi2SetupExperiment: startTime = " + num(start) + " is not finite");
+  const std::string call = fn(Call::SetupExperiment);
+  if (!std::isfinite(start)) return fail(fmi2Error, call + ": startTime = " + num(start) + " is not finite");
   if (stop_defined && !(stop >= start))
-    return fail(fmi2Error, "fmi2SetupExperiment: stopTime = " + num(stop) + " is before startTime = " + num(start));
+    return fail(fmi2Error, call + ": stopTime = " + num(stop) + " is before startTime = " + num(start));
   start_time_ = start;
   last_step_end_ = start;
   return fmi2OK;
@@ -205,13 +228,31 @@ fmi2Status Slave::enter_initialization_mode() {
   return fmi2OK;
 }
 
+fmi2Status Slave::setup_and_enter_initialization_mode(fmi2Boolean tol_defined, fmi2Real tol, fmi2Real start,
+                                                      fmi2Boolean stop_defined, fmi2Real stop) {
+  const double old_start = start_time_, old_last = last_step_end_;
+  const Mode old_mode = mode_;
+  const fmi2Status st = setup_experiment(tol_defined, tol, start, stop_defined, stop);
+  if (st != fmi2OK) return st;  // nothing was changed
+  Values old_values = v_;
+  try {
+    return enter_initialization_mode();
+  } catch (...) {  // the model's on_enter_init threw: all as before (the caller reports it)
+    v_ = std::move(old_values);
+    start_time_ = old_start;
+    last_step_end_ = old_last;
+    mode_ = old_mode;
+    throw;
+  }
+}
+
 fmi2Status Slave::exit_initialization_mode() {
   std::string msg = check_parameters();
   if (msg.empty()) msg = on_exit_init();
   if (!msg.empty()) {
     init_error_ = msg;
     // Still in initialization mode: the host may correct the parameters and call this again.
-    return fail(fmi2Error, "fmi2ExitInitializationMode: " + msg);
+    return fail(fmi2Error, std::string(fn(Call::ExitInitializationMode)) + ": " + msg);
   }
   init_error_.clear();
   mode_ = Mode::stepping;
@@ -229,14 +270,15 @@ fmi2Status Slave::reset() {
   mode_ = Mode::instantiated;
   start_time_ = 0.0;
   last_step_end_ = 0.0;
-  init_error_ = "fmi2ExitInitializationMode has not been called";
+  init_error_ = not_initialised();
   on_reset();
   return fmi2OK;
 }
 
 fmi2Status Slave::do_step(fmi2Real t, fmi2Real h, fmi2Boolean) {
+  const std::string call = fn(Call::DoStep);
   if (!std::isfinite(t))
-    return fail(fmi2Error, "fmi2DoStep: currentCommunicationPoint = " + num(t) + " is not finite; nothing was changed");
+    return fail(fmi2Error, call + ": currentCommunicationPoint = " + num(t) + " is not finite; nothing was changed");
   // A step starts where the last one ended (or at the start time), FMI 2.0 section 4.2.2.  Hosts
   // compute t differently (t += h, t = t0 + k h, integer nanoseconds as libcosim does); each
   // differs from our t_prev + h by a few ulp of t, and never accumulates, since every step is
@@ -245,7 +287,7 @@ fmi2Status Slave::do_step(fmi2Real t, fmi2Real h, fmi2Boolean) {
   const double tol = 1024.0 * 2.220446049250313e-16 * std::max(std::abs(t), std::abs(last_step_end_)) +
                      (std::isfinite(h) ? 1e-9 * std::abs(h) : 0.0);
   if (!(std::abs(t - last_step_end_) <= tol))
-    return fail(fmi2Error, "fmi2DoStep: currentCommunicationPoint = " + num(t) + " is not where the last step ended (" +
+    return fail(fmi2Error, call + ": currentCommunicationPoint = " + num(t) + " is not where the last step ended (" +
                                num(last_step_end_) + "; differs by " + num(t - last_step_end_) + " s); nothing was changed");
   saved_r_ = v_.r;  // assignment into the kept buffers: no allocation per step
   saved_b_ = v_.b;
@@ -257,7 +299,7 @@ fmi2Status Slave::do_step(fmi2Real t, fmi2Real h, fmi2Boolean) {
   if (!msg.empty()) {
     v_.r = saved_r_;
     v_.b = saved_b_;
-    return fail(fmi2Discard, "fmi2DoStep: " + msg);
+    return fail(fmi2Discard, call + ": " + msg);
   }
   last_step_end_ = t + h;
   return fmi2OK;
@@ -312,14 +354,15 @@ fmi2Status Slave::check_set(const ScalarVar* v, const char* call) const {
   if (v->causality == Causality::output)
     return fail(fmi2Error, std::string(call) + ": " + v->name + " is an output; it cannot be set");
   if (v->causality == Causality::parameter && (mode_ == Mode::stepping || mode_ == Mode::terminated))
-    return fail(fmi2Error, std::string(call) + ": parameter " + v->name +
-                               " is fixed: set it before fmi2ExitInitializationMode (fmi2Reset first to change it)");
+    return fail(fmi2Error, std::string(call) + ": parameter " + v->name + " is fixed: set it before " +
+                               fn(Call::ExitInitializationMode) + " (" + fn(Call::Reset) + " first to change it)");
   if (mode_ == Mode::terminated) return fail(fmi2Error, std::string(call) + ": " + v->name + ": the instance is terminated");
   return fmi2OK;
 }
 
-#define RIAPC_GET(NAME, CALL, FMITYPE, TYPE, EXPR)                                                \
-  fmi2Status Slave::NAME(const fmi2ValueReference vr[], size_t n, FMITYPE value[]) {           \
+#define RIAPC_GET(NAME, ROW, FMITYPE, TYPE, EXPR)                                                 \
+  fmi2Status Slave::NAME(const fmi2ValueReference vr[], size_t n, FMITYPE value[], const char* call) { \
+    const char* CALL = call != nullptr ? call : fn(ROW);                                       \
     if (n == 0) return fmi2OK;                                                                 \
     if (vr == nullptr || value == nullptr) return fail(fmi2Error, std::string(CALL) + ": NULL array"); \
     fmi2Status st = fmi2OK;                                                                    \
@@ -332,15 +375,16 @@ fmi2Status Slave::check_set(const ScalarVar* v, const char* call) const {
     return fmi2OK;                                                                             \
   }
 
-RIAPC_GET(get_real, "fmi2GetReal", fmi2Real, Type::Real, v_.r[slot])
-RIAPC_GET(get_integer, "fmi2GetInteger", fmi2Integer, Type::Integer, v_.i[slot])
-RIAPC_GET(get_boolean, "fmi2GetBoolean", fmi2Boolean, Type::Boolean, v_.b[slot] ? fmi2True : fmi2False)
-RIAPC_GET(get_string, "fmi2GetString", fmi2String, Type::String, v_.s[slot].c_str())
+RIAPC_GET(get_real, Call::GetReal, fmi2Real, Type::Real, v_.r[slot])
+RIAPC_GET(get_integer, Call::GetInteger, fmi2Integer, Type::Integer, v_.i[slot])
+RIAPC_GET(get_boolean, Call::GetBoolean, fmi2Boolean, Type::Boolean, v_.b[slot] ? fmi2True : fmi2False)
+RIAPC_GET(get_string, Call::GetString, fmi2String, Type::String, v_.s[slot].c_str())
 #undef RIAPC_GET
 
 // All-or-nothing: every value reference is checked before any value is stored.
-#define RIAPC_SET(NAME, CALL, FMITYPE, TYPE, STORE)                                               \
-  fmi2Status Slave::NAME(const fmi2ValueReference vr[], size_t n, const FMITYPE value[]) {     \
+#define RIAPC_SET(NAME, ROW, FMITYPE, TYPE, STORE)                                                \
+  fmi2Status Slave::NAME(const fmi2ValueReference vr[], size_t n, const FMITYPE value[], const char* call) { \
+    const char* CALL = call != nullptr ? call : fn(ROW);                                       \
     if (n == 0) return fmi2OK;                                                                 \
     if (vr == nullptr || value == nullptr) return fail(fmi2Error, std::string(CALL) + ": NULL array"); \
     fmi2Status st = fmi2OK;                                                                    \
@@ -357,20 +401,21 @@ RIAPC_GET(get_string, "fmi2GetString", fmi2String, Type::String, v_.s[slot].c_st
     return fmi2OK;                                                                             \
   }
 
-RIAPC_SET(set_real, "fmi2SetReal", fmi2Real, Type::Real, v_.r[slot] = value[k])
-RIAPC_SET(set_integer, "fmi2SetInteger", fmi2Integer, Type::Integer, v_.i[slot] = value[k])
-RIAPC_SET(set_boolean, "fmi2SetBoolean", fmi2Boolean, Type::Boolean, v_.b[slot] = value[k] != fmi2False ? 1 : 0)
+RIAPC_SET(set_real, Call::SetReal, fmi2Real, Type::Real, v_.r[slot] = value[k])
+RIAPC_SET(set_integer, Call::SetInteger, fmi2Integer, Type::Integer, v_.i[slot] = value[k])
+RIAPC_SET(set_boolean, Call::SetBoolean, fmi2Boolean, Type::Boolean, v_.b[slot] = value[k] != fmi2False ? 1 : 0)
 #undef RIAPC_SET
 
-fmi2Status Slave::set_string(const fmi2ValueReference vr[], size_t n, const fmi2String value[]) {
+fmi2Status Slave::set_string(const fmi2ValueReference vr[], size_t n, const fmi2String value[], const char* call) {
+  const std::string name = call != nullptr ? call : fn(Call::SetString);
   if (n == 0) return fmi2OK;
-  if (vr == nullptr || value == nullptr) return fail(fmi2Error, "fmi2SetString: NULL array");
+  if (vr == nullptr || value == nullptr) return fail(fmi2Error, name + ": NULL array");
   fmi2Status st = fmi2OK;
   for (size_t k = 0; k < n; ++k) {
-    const ScalarVar* v = lookup(vr[k], Type::String, "fmi2SetString", st);
+    const ScalarVar* v = lookup(vr[k], Type::String, name.c_str(), st);
     if (v == nullptr) return st;
-    if ((st = check_set(v, "fmi2SetString")) != fmi2OK) return st;
-    if (value[k] == nullptr) return fail(fmi2Error, "fmi2SetString: " + v->name + ": NULL string");
+    if ((st = check_set(v, name.c_str())) != fmi2OK) return st;
+    if (value[k] == nullptr) return fail(fmi2Error, name + ": " + v->name + ": NULL string");
   }
   for (size_t k = 0; k < n; ++k) {
     const ScalarVar* v = &vars_->vars[static_cast<std::size_t>(vars_->by_vr.at(vr[k]))];

@@ -1,4 +1,6 @@
-// The FMI 2.0 Co-Simulation life cycle shared by both native FMUs: the value store laid out from
+// The Co-Simulation life cycle shared by both native FMUs and both FMI versions (an instance is
+// created through fmi2_api.cpp or fmi3_api.cpp, and names the functions and states of its API in
+// every message: api()): the value store laid out from
 // resources/variables.txt, the state machine, logging through the host's callback, get/set with
 // the checks the host can trip, and the FMU state (get/set/serialize, bit-exact).
 //
@@ -88,11 +90,15 @@ inline std::string num(double x) { return riapc::format_number(x); }
 /// Host text in a message: at most 200 bytes, longer text cut and marked with its length.
 inline std::string clip(const std::string& text) { return riapc::clip_text(text, 200); }
 
-/// The FMI 2.0 Co-Simulation states this FMU can be in, one bit each (the masks of kCalls).
+/// The Co-Simulation states this FMU can be in, one bit each (the masks of kCalls; fmi3_api.cpp's).
 /// stepFailed / stepCanceled / error do not occur: a refused step or call leaves the instance
 /// in the state it was in (docs/native_fmu.md), and fmi2DoStep never returns fmi2Pending.
-enum class Mode : unsigned { instantiated = 1u, initialization = 2u, stepping = 4u, terminated = 8u };
+/// `configuration` is FMI 3.0's Configuration Mode (an FMI 3.0 instance only, fmi3EnterConfigurationMode).
+enum class Mode : unsigned { instantiated = 1u, initialization = 2u, stepping = 4u, terminated = 8u, configuration = 16u };
+/// FMI 2.0's name of the state ("stepComplete").
 const char* mode_name(Mode m);
+/// FMI 3.0's name of the state ("Step Mode").
+const char* mode_name3(Mode m);
 
 /// Every FMI function that takes an instance (the rows of the state-machine table kCalls, slave.cpp).
 enum class Call {
@@ -104,6 +110,9 @@ enum class Call {
 };
 /// "fmi2DoStep".
 const char* call_name(Call c);
+/// FMI 3.0's function for the same call ("fmi3DoStep", "fmi3EnterInitializationMode" for
+/// SetupExperiment), nullptr where FMI 3.0 has none (fmi2CancelStep, the status functions).
+const char* call_name3(Call c);
 
 /// The host-visible value store (one array per FMI type, slots from the variable map).
 struct Values {
@@ -142,14 +151,23 @@ class Slave {
   fmi2Status do_step(fmi2Real t, fmi2Real h, fmi2Boolean no_set_prior);
   fmi2Status cancel_step();
 
-  fmi2Status get_real(const fmi2ValueReference vr[], size_t n, fmi2Real value[]);
-  fmi2Status get_integer(const fmi2ValueReference vr[], size_t n, fmi2Integer value[]);
-  fmi2Status get_boolean(const fmi2ValueReference vr[], size_t n, fmi2Boolean value[]);
-  fmi2Status get_string(const fmi2ValueReference vr[], size_t n, fmi2String value[]);
-  fmi2Status set_real(const fmi2ValueReference vr[], size_t n, const fmi2Real value[]);
-  fmi2Status set_integer(const fmi2ValueReference vr[], size_t n, const fmi2Integer value[]);
-  fmi2Status set_boolean(const fmi2ValueReference vr[], size_t n, const fmi2Boolean value[]);
-  fmi2Status set_string(const fmi2ValueReference vr[], size_t n, const fmi2String value[]);
+  // `call` names the function in messages (default: this API's Get/SetReal...; the FMI 3.0 layer
+  // passes "fmi3GetInt64" for an enumeration).  `vr` are the scalars' (FMI 2.0) value references.
+  fmi2Status get_real(const fmi2ValueReference vr[], size_t n, fmi2Real value[], const char* call = nullptr);
+  fmi2Status get_integer(const fmi2ValueReference vr[], size_t n, fmi2Integer value[], const char* call = nullptr);
+  fmi2Status get_boolean(const fmi2ValueReference vr[], size_t n, fmi2Boolean value[], const char* call = nullptr);
+  fmi2Status get_string(const fmi2ValueReference vr[], size_t n, fmi2String value[], const char* call = nullptr);
+  fmi2Status set_real(const fmi2ValueReference vr[], size_t n, const fmi2Real value[], const char* call = nullptr);
+  fmi2Status set_integer(const fmi2ValueReference vr[], size_t n, const fmi2Integer value[], const char* call = nullptr);
+  fmi2Status set_boolean(const fmi2ValueReference vr[], size_t n, const fmi2Boolean value[], const char* call = nullptr);
+  fmi2Status set_string(const fmi2ValueReference vr[], size_t n, const fmi2String value[], const char* call = nullptr);
+
+  // ---------------------------------------------------------------- what FMI 3.0 adds (fmi3_api.cpp)
+  /// fmi3EnterInitializationMode: setup_experiment + enter_initialization_mode, all or nothing.
+  fmi2Status setup_and_enter_initialization_mode(fmi2Boolean tol_defined, fmi2Real tol, fmi2Real start, fmi2Boolean stop_defined,
+                                                 fmi2Real stop);
+  /// fmi3EnterConfigurationMode / fmi3ExitConfigurationMode (the caller checks the state).
+  void set_configuration_mode(bool on) { mode_ = on ? Mode::configuration : Mode::instantiated; }
 
   fmi2Status get_fmu_state(fmi2FMUstate* state);
   fmi2Status set_fmu_state(fmi2FMUstate state);
@@ -168,6 +186,16 @@ class Slave {
   fmi2Status allowed(Call call) const;
   /// Number of FMU states this instance holds (handed out and not freed).
   std::size_t states_held() const { return states_.size(); }
+  /// 2 or 3: the FMI version this instance was created through (= its resources' variables.txt format).
+  int api() const { return api_; }
+  /// This API's name of `call` ("fmi2GetReal" or "fmi3GetFloat64").
+  const char* fn(Call call) const;
+  Mode mode() const { return mode_; }
+  /// The independent variable: the start time, then the end of the last step.
+  double time() const { return last_step_end_; }
+  /// Why the instance is not initialised ("" once it is): fmi3DoStep's refusal in Initialization Mode.
+  const std::string& init_error() const { return init_error_; }
+  const VariableMap& variables() const { return *vars_; }
 
   /// Log through the host (every error and discard; info only with logging on).
   void log(fmi2Status status, const std::string& msg) const;
@@ -226,14 +254,16 @@ class Slave {
   /// The state `p` if this instance handed it out (never dereferences `p` otherwise), else nullptr.
   Snapshot* held(const void* p) const;
   std::vector<std::uint8_t> encode(const Snapshot& s) const;
+  std::string not_initialised() const { return std::string(fn(Call::ExitInitializationMode)) + " has not been called"; }
 
   const fmi2CallbackFunctions* cb_;
   bool logging_;
   std::shared_ptr<const VariableMap> vars_;
+  int api_;  // vars_->fmi
   Values v_;
   Mode mode_ = Mode::instantiated;
   double start_time_ = 0.0;
-  std::string init_error_ = "fmi2ExitInitializationMode has not been called";
+  std::string init_error_;  // "fmi2ExitInitializationMode has not been called" (not_initialised())
   double last_step_end_ = 0.0;
   std::map<const void*, std::unique_ptr<Snapshot>> states_;  // the states this instance handed out
   std::vector<const ScalarVar*> real_outputs_;  // checked after every step (check_outputs)
@@ -241,21 +271,34 @@ class Slave {
   std::vector<char> saved_b_;
 };
 
+/// Defined by the model (controller_slave.cpp or plant_slave.cpp): a new slave for FMI `api` (2:
+/// fmi2Instantiate, fmuResourceLocation and fmuGUID; 3: fmi3InstantiateCoSimulation, resourcePath and
+/// instantiationToken), or nullptr with `error` set (reported by the instantiate function).
+std::unique_ptr<Slave> create_slave(const std::string& instance, const std::string& resources, const char* guid,
+                                    const fmi2CallbackFunctions* cb, bool logging, std::string& error, int api);
+
 /// What both binaries' create_slave do: read resources/ with `load(dir)` (returning resources with
-/// a `vars->guid`), check the host's fmuGUID against them, then construct `S`. Any failure is
-/// returned in `error` (nullptr), never thrown into the host.
+/// a `vars->guid`), check that they are `api`'s (variables.txt format 2 or 3) and the host's
+/// fmuGUID / instantiationToken against them, then construct `S`. Any failure is returned in
+/// `error` (nullptr), never thrown into the host.
 template <class S, class Load>
 std::unique_ptr<Slave> create_checked(const std::string& instance, const std::string& resources, const char* guid,
-                                      const fmi2CallbackFunctions* cb, bool logging, std::string& error, Load load) {
+                                      const fmi2CallbackFunctions* cb, bool logging, std::string& error, Load load, int api) {
   try {
-    const std::string dir = uri_to_path(resources.c_str());
+    const std::string dir = api == 3 ? plain_path(resources.c_str()) : uri_to_path(resources.c_str());
     auto res = load(dir);
+    if (res->vars->fmi != api)
+      throw ResourceError(api == 2 ? "resources/variables.txt is an FMI 3.0 FMU's (format 3): instantiate it with "
+                                     "fmi3InstantiateCoSimulation, not fmi2Instantiate"
+                                   : "resources/variables.txt is an FMI 2.0 FMU's (format 2): instantiate it with "
+                                     "fmi2Instantiate, not fmi3InstantiateCoSimulation");
     if (guid == nullptr || res->vars->guid != guid)
-      throw ResourceError(std::string("fmuGUID '") + (guid ? clip(guid) : "(null)") + "' is not this FMU's '" + res->vars->guid +
-                          "' (modelDescription.xml and resources/ of different builds)");
+      throw ResourceError(std::string(api == 3 ? "instantiationToken '" : "fmuGUID '") + (guid ? clip(guid) : "(null)") +
+                          "' is not this FMU's '" + res->vars->guid + "' (modelDescription.xml and resources/ of different builds)");
     return std::make_unique<S>(instance, cb, logging, res);
   } catch (const std::exception& e) {
-    error = "cannot read the FMU's resources (fmuResourceLocation '" + clip(resources) + "'): " + e.what();
+    error = std::string("cannot read the FMU's resources (") + (api == 3 ? "resourcePath '" : "fmuResourceLocation '") +
+            clip(resources) + "'): " + e.what();
   }
   return nullptr;
 }

@@ -1,4 +1,4 @@
-// The FMU state of both native FMUs (slave.hpp): fmi2GetFMUstate / fmi2SetFMUstate (restore, or
+// The FMU state of both native FMUs (slave.hpp), FMI 2.0 and 3.0: fmi2GetFMUstate / fmi2SetFMUstate (restore, or
 // keep everything as it was), the states an instance hands out (each held by the instance until
 // freed, so that any other pointer is refused without being dereferenced) and the flat serialised
 // form (doubles copied bit for bit; a header naming the format version, the FMU's kind, model and
@@ -6,7 +6,7 @@
 //
 // Blob layout (little-endian, Writer/Reader):
 //   "riapc-native-fmu-state\0\0"  24 bytes      magic
-//   u64 format version (kFormat)
+//   u64 format version (kFormat: 2 from an FMI 2.0 instance, 3 from an FMI 3.0 one)
 //   str kind ("controller" / "plant"), str modelIdentifier, str guid
 //   i64 mode, f64 start time, the values (Real, Integer, Boolean, String), the model's part
 //   u64 CRC-64 of every byte before it
@@ -18,7 +18,10 @@ namespace riapc_fmu {
 namespace {
 
 const char kMagic[24] = "riapc-native-fmu-state";  // padded with NULs to 24 bytes
-constexpr std::uint64_t kFormat = 2;                 // 1: no header, no checksum (issue 18)
+// 1: no header, no checksum (issue 18); 2: an FMI 2.0 instance's state; 3: an FMI 3.0 instance's
+// (the same layout; mode 4 = Configuration Mode).  Each API reads its own format only, so that the
+// state of an FMI 2.0 instance is refused by an FMI 3.0 one of the same FMU and the reverse.
+constexpr std::uint64_t kFormat = 2, kFormat3 = 3;
 
 // CRC-64/XZ (ECMA-182 polynomial, reflected, init and final XOR all ones), written here rather
 // than taken from a library: the FMU binaries link nothing beyond Pinocchio (docs/native_fmu.md,
@@ -43,9 +46,9 @@ std::uint64_t crc64(const std::uint8_t* p, std::size_t n) {
   return ~crc;
 }
 
-Mode mode_from_index(std::int64_t k) {
-  static const Mode modes[] = {Mode::instantiated, Mode::initialization, Mode::stepping, Mode::terminated};
-  if (k < 0 || k > 3) throw BlobError("bad mode " + std::to_string(k));
+Mode mode_from_index(std::int64_t k, int api) {
+  static const Mode modes[] = {Mode::instantiated, Mode::initialization, Mode::stepping, Mode::terminated, Mode::configuration};
+  if (k < 0 || k > (api == 3 ? 4 : 3)) throw BlobError("bad mode " + std::to_string(k));
   return modes[k];
 }
 std::int64_t mode_index(Mode m) {
@@ -54,6 +57,7 @@ std::int64_t mode_index(Mode m) {
     case Mode::initialization: return 1;
     case Mode::stepping: return 2;
     case Mode::terminated: return 3;
+    case Mode::configuration: return 4;
   }
   return 0;
 }
@@ -67,15 +71,15 @@ Snapshot* Slave::held(const void* p) const {
 
 // ------------------------------------------------------------------ FMU state
 fmi2Status Slave::get_fmu_state(fmi2FMUstate* state) {
-  if (state == nullptr) return fail(fmi2Error, "fmi2GetFMUstate: FMUstate pointer is NULL");
+  const std::string call = fn(Call::GetFMUstate), arg = api_ == 3 ? "FMUState" : "FMUstate";
+  if (state == nullptr) return fail(fmi2Error, call + ": " + arg + " pointer is NULL");
   Snapshot* s = nullptr;
   std::unique_ptr<Snapshot> fresh;
   if (*state == nullptr) {
     fresh = std::make_unique<Snapshot>();
     s = fresh.get();
   } else if ((s = held(*state)) == nullptr) {
-    return fail(fmi2Error, "fmi2GetFMUstate: *FMUstate is not a state of this instance (pass NULL for a new one); "
-                           "nothing was changed");
+    return fail(fmi2Error, call + ": *" + arg + " is not a state of this instance (pass NULL for a new one); nothing was changed");
   }
   s->model = vars_->model + " " + vars_->guid;
   s->mode = mode_;
@@ -98,14 +102,15 @@ fmi2Status Slave::get_fmu_state(fmi2FMUstate* state) {
 }
 
 fmi2Status Slave::set_fmu_state(fmi2FMUstate state) {
-  if (state == nullptr) return fail(fmi2Error, "fmi2SetFMUstate: FMUstate is NULL");
+  const std::string call = fn(Call::SetFMUstate);
+  if (state == nullptr) return fail(fmi2Error, call + ": " + (api_ == 3 ? "FMUState" : "FMUstate") + " is NULL");
   const Snapshot* s = held(state);
-  if (s == nullptr) return fail(fmi2Error, "fmi2SetFMUstate: not a state of this instance; nothing was changed");
+  if (s == nullptr) return fail(fmi2Error, call + ": not a state of this instance; nothing was changed");
   if (s->model != vars_->model + " " + vars_->guid)
-    return fail(fmi2Error, "fmi2SetFMUstate: the state belongs to another FMU (" + clip(s->model) + ")");
+    return fail(fmi2Error, call + ": the state belongs to another FMU (" + clip(s->model) + ")");
   if (s->values.r.size() != v_.r.size() || s->values.i.size() != v_.i.size() || s->values.b.size() != v_.b.size() ||
       s->values.s.size() != v_.s.size())
-    return fail(fmi2Error, "fmi2SetFMUstate: the state has another number of variables");
+    return fail(fmi2Error, call + ": the state has another number of variables");
   Values old_values = v_;
   const Mode old_mode = mode_;
   const double old_start = start_time_, old_last = last_step_end_;
@@ -130,7 +135,7 @@ fmi2Status Slave::set_fmu_state(fmi2FMUstate state) {
     start_time_ = old_start;
     last_step_end_ = old_last;
     init_error_ = old_error;
-    return fail(fmi2Error, std::string("fmi2SetFMUstate: cannot restore the state: ") + e.what() + "; nothing was changed");
+    return fail(fmi2Error, call + ": cannot restore the state: " + e.what() + "; nothing was changed");
   }
   return fmi2OK;
 }
@@ -138,7 +143,7 @@ fmi2Status Slave::set_fmu_state(fmi2FMUstate state) {
 fmi2Status Slave::free_fmu_state(fmi2FMUstate* state) {
   if (state == nullptr || *state == nullptr) return fmi2OK;
   auto it = states_.find(*state);
-  if (it == states_.end()) return fail(fmi2Error, "fmi2FreeFMUstate: not a state of this instance; nothing was freed");
+  if (it == states_.end()) return fail(fmi2Error, std::string(fn(Call::FreeFMUstate)) + ": not a state of this instance; nothing was freed");
   states_.erase(it);
   *state = nullptr;
   return fmi2OK;
@@ -147,7 +152,7 @@ fmi2Status Slave::free_fmu_state(fmi2FMUstate* state) {
 std::vector<std::uint8_t> Slave::encode(const Snapshot& s) const {
   Writer w;
   w.raw(kMagic, sizeof kMagic);
-  w.u64(kFormat);
+  w.u64(api_ == 3 ? kFormat3 : kFormat);
   w.str(vars_->kind);
   w.str(vars_->model);
   w.str(vars_->guid);
@@ -167,32 +172,35 @@ std::vector<std::uint8_t> Slave::encode(const Snapshot& s) const {
 }
 
 fmi2Status Slave::serialized_size(fmi2FMUstate state, size_t* size) {
-  if (state == nullptr || size == nullptr) return fail(fmi2Error, "fmi2SerializedFMUstateSize: NULL argument");
+  const std::string call = fn(Call::SerializedFMUstateSize);
+  if (state == nullptr || size == nullptr) return fail(fmi2Error, call + ": NULL argument");
   const Snapshot* s = held(state);
-  if (s == nullptr) return fail(fmi2Error, "fmi2SerializedFMUstateSize: not a state of this instance");
+  if (s == nullptr) return fail(fmi2Error, call + ": not a state of this instance");
   *size = encode(*s).size();
   return fmi2OK;
 }
 
 fmi2Status Slave::serialize(fmi2FMUstate state, fmi2Byte out[], size_t size) {
-  if (state == nullptr || out == nullptr) return fail(fmi2Error, "fmi2SerializeFMUstate: NULL argument");
+  const std::string call = fn(Call::SerializeFMUstate);
+  if (state == nullptr || out == nullptr) return fail(fmi2Error, call + ": NULL argument");
   const Snapshot* s = held(state);
-  if (s == nullptr) return fail(fmi2Error, "fmi2SerializeFMUstate: not a state of this instance");
+  if (s == nullptr) return fail(fmi2Error, call + ": not a state of this instance");
   const std::vector<std::uint8_t> bytes = encode(*s);
   if (size < bytes.size())
-    return fail(fmi2Error, "fmi2SerializeFMUstate: buffer of " + std::to_string(size) + " bytes, the state needs " +
+    return fail(fmi2Error, call + ": buffer of " + std::to_string(size) + " bytes, the state needs " +
                                std::to_string(bytes.size()));
   std::memcpy(out, bytes.data(), bytes.size());
   return fmi2OK;
 }
 
 fmi2Status Slave::deserialize(const fmi2Byte in[], size_t size, fmi2FMUstate* state) {
-  if (in == nullptr || state == nullptr) return fail(fmi2Error, "fmi2DeSerializeFMUstate: NULL argument");
+  const std::string call = fn(Call::DeSerializeFMUstate), arg = api_ == 3 ? "FMUState" : "FMUstate";
+  if (in == nullptr || state == nullptr) return fail(fmi2Error, call + ": NULL argument");
   // *state: NULL (a new state) or one this instance handed out, which is then overwritten (reused,
   // FMI 2.0 section 2.1.8); anything else is refused, never dereferenced nor leaked.
   Snapshot* into = nullptr;
   if (*state != nullptr && (into = held(*state)) == nullptr)
-    return fail(fmi2Error, "fmi2DeSerializeFMUstate: *FMUstate is neither NULL nor a state of this instance; nothing was changed");
+    return fail(fmi2Error, call + ": *" + arg + " is neither NULL nor a state of this instance; nothing was changed");
   auto s = std::make_unique<Snapshot>();
   const auto* bytes = reinterpret_cast<const std::uint8_t*>(in);
   try {
@@ -206,19 +214,20 @@ fmi2Status Slave::deserialize(const fmi2Byte in[], size_t size, fmi2FMUstate* st
     Reader r(bytes, size - 8);
     char magic[sizeof kMagic];
     r.raw(magic, sizeof magic);
-    const std::uint64_t format = r.u64();
-    if (format != kFormat)
-      throw BlobError("state format " + std::to_string(format) + ", this FMU reads format " + std::to_string(kFormat));
+    const std::uint64_t format = r.u64(), want = api_ == 3 ? kFormat3 : kFormat;
+    if (api_ == 3 && format == kFormat)
+      throw BlobError("the state is an FMI 2.0 instance's (state format 2); this FMI 3.0 instance reads format 3 only");
+    if (format != want)
+      throw BlobError("state format " + std::to_string(format) + ", this FMU reads format " + std::to_string(want));
     const std::string kind = r.str(), model = r.str(), guid = r.str();
     if (kind != vars_->kind || model != vars_->model || guid != vars_->guid)
       throw BlobError("the state belongs to another FMU (" + clip(kind) + " " + clip(model) + " " + clip(guid) + "), this is the " +
                       vars_->kind + " " + vars_->model + " " + vars_->guid);
     s->model = model + " " + guid;
-    s->mode = mode_from_index(r.i64());
+    s->mode = mode_from_index(r.i64(), api_);
     s->start_time = r.f64();
     if (!std::isfinite(s->start_time)) throw BlobError("the start time is not finite");
-    s->init_error = s->mode == Mode::initialization || s->mode == Mode::instantiated
-                         ? "fmi2ExitInitializationMode has not been called" : "";
+    s->init_error = s->mode == Mode::stepping || s->mode == Mode::terminated ? "" : not_initialised();
     s->values.r = r.f64s(v_.r.size());
     if (r.u64() != v_.i.size()) throw BlobError("wrong number of Integer values");
     for (std::size_t k = 0; k < v_.i.size(); ++k) {
@@ -236,7 +245,7 @@ fmi2Status Slave::deserialize(const fmi2Byte in[], size_t size, fmi2FMUstate* st
     r.raw(s->model_state.data(), nm);
     if (!r.at_end()) throw BlobError("unexpected trailing bytes");
   } catch (const std::exception& e) {
-    return fail(fmi2Error, std::string("fmi2DeSerializeFMUstate: ") + e.what() + "; nothing was changed");
+    return fail(fmi2Error, call + ": " + e.what() + "; nothing was changed");
   }
   if (into != nullptr) {
     *into = std::move(*s);  // reuse the host's state
