@@ -70,7 +70,8 @@ fmi3Status refuse(fmi3Instance c, const char* call, const char* why) {
 
 const char* const kNoME = "not provided: this FMU implements Co-Simulation only (no <ModelExchange> in modelDescription.xml)";
 const char* const kNoClocks = "not provided: this FMU has no clocks (the controller's 1 ms sample is the communication step)";
-const char* const kNoEvents = "not provided: this FMU has no Event Mode (hasEventMode = false; fmi3ExitInitializationMode enters Step Mode)";
+const char* const kNoEvents =
+    "not provided: this FMU has no Event Mode (hasEventMode = false; fmi3ExitInitializationMode enters Step Mode)";
 
 }  // namespace
 
@@ -110,7 +111,8 @@ FMI3_Export fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fm
   const char* call = "fmi3InstantiateCoSimulation";
   try {
     bool blank = true;
-    for (const char* p = instanceName; p != nullptr && *p != '\0'; ++p) blank = blank && (*p == ' ' || *p == '\t' || *p == '\n' || *p == '\r');
+    for (const char* p = instanceName; p != nullptr && *p != '\0'; ++p)
+      blank = blank && (*p == ' ' || *p == '\t' || *p == '\n' || *p == '\r');
     if (blank) {
       f3::log_to(log, env, "?", fmi3Error, std::string(call) + ": instanceName is empty");
       return nullptr;
@@ -247,11 +249,13 @@ RIAPC_NONE3(fmi3SetUInt32, const fmi3UInt32, UInt32, true, kSet)
 
 FMI3_Export fmi3Status fmi3GetBinary(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, size_t valueSizes[],
                                      fmi3Binary values[], size_t nValues) {
-  return guarded(c, "fmi3GetBinary", kGet, [&](Instance& in, Slave&) { return f3::no_such_type(in, f3::Kind::Binary, false, vr, nvr, nValues); });
+  return guarded(c, "fmi3GetBinary", kGet,
+                 [&](Instance& in, Slave&) { return f3::no_such_type(in, f3::Kind::Binary, false, vr, nvr, nValues); });
 }
 FMI3_Export fmi3Status fmi3SetBinary(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const size_t valueSizes[],
                                      const fmi3Binary values[], size_t nValues) {
-  return guarded(c, "fmi3SetBinary", kSet, [&](Instance& in, Slave&) { return f3::no_such_type(in, f3::Kind::Binary, true, vr, nvr, nValues); });
+  return guarded(c, "fmi3SetBinary", kSet,
+                 [&](Instance& in, Slave&) { return f3::no_such_type(in, f3::Kind::Binary, true, vr, nvr, nValues); });
 }
 FMI3_Export fmi3Status fmi3GetClock(fmi3Instance c, const fmi3ValueReference[], size_t, fmi3Clock[]) {
   return refuse(c, "fmi3GetClock", kNoClocks);
@@ -352,11 +356,15 @@ FMI3_Export fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance c, fmi3Flo
   return refuse(c, "fmi3GetContinuousStateDerivatives", kNoME);
 }
 FMI3_Export fmi3Status fmi3GetEventIndicators(fmi3Instance c, fmi3Float64[], size_t) { return refuse(c, "fmi3GetEventIndicators", kNoME); }
-FMI3_Export fmi3Status fmi3GetContinuousStates(fmi3Instance c, fmi3Float64[], size_t) { return refuse(c, "fmi3GetContinuousStates", kNoME); }
+FMI3_Export fmi3Status fmi3GetContinuousStates(fmi3Instance c, fmi3Float64[], size_t) {
+  return refuse(c, "fmi3GetContinuousStates", kNoME);
+}
 FMI3_Export fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance c, fmi3Float64[], size_t) {
   return refuse(c, "fmi3GetNominalsOfContinuousStates", kNoME);
 }
-FMI3_Export fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance c, size_t*) { return refuse(c, "fmi3GetNumberOfEventIndicators", kNoME); }
+FMI3_Export fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance c, size_t*) {
+  return refuse(c, "fmi3GetNumberOfEventIndicators", kNoME);
+}
 FMI3_Export fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance c, size_t*) {
   return refuse(c, "fmi3GetNumberOfContinuousStates", kNoME);
 }

@@ -113,9 +113,9 @@ fmi3Status check(Instance& in, const char* call, Kind want, const fmi3ValueRefer
     if (v.ks != nullptr) in.ks.insert(in.ks.end(), v.ks->begin(), v.ks->end());
   }
   if (total != nValues)
-    return status3(s.fail(fmi2Error, fn + ": nValues = " + std::to_string(nValues) + ", but the " + std::to_string(nvr) + " value reference" +
-                                         (nvr == 1 ? " has " : "s have ") + std::to_string(total) + " value" + (total == 1 ? "" : "s") +
-                                         (set ? "; nothing was changed" : "")));
+    return status3(s.fail(fmi2Error, fn + ": nValues = " + std::to_string(nValues) + ", but the " + std::to_string(nvr) +
+                                         " value reference" + (nvr == 1 ? " has " : "s have ") + std::to_string(total) + " value" +
+                                         (total == 1 ? "" : "s") + (set ? "; nothing was changed" : "")));
   if (values == nullptr) return status3(s.fail(fmi2Error, fn + ": values is NULL (nValues = " + std::to_string(nValues) + ")"));
   return fmi3OK;
 }

@@ -311,7 +311,8 @@ VariableMap read_variables(const std::string& path) {
         const ScalarVar& last = m.vars[static_cast<std::size_t>(it->second.back())];
         if (first.base != v.base || first.type != v.type || first.causality != v.causality || v.element != last.element + 1 ||
             it->second.back() + 1 != static_cast<int>(m.vars.size()))
-          r.fail(v.name + ": value reference " + std::to_string(v.vr3) + " is already " + first.name + "'s (not the next element of the same array)");
+          r.fail(v.name + ": value reference " + std::to_string(v.vr3) + " is already " + first.name +
+                 "'s (not the next element of the same array)");
       } else if (v.element > 0) {
         r.fail(v.name + ": an array's first element must have element 0");
       }

@@ -143,7 +143,8 @@ fmi2Status Slave::set_fmu_state(fmi2FMUstate state) {
 fmi2Status Slave::free_fmu_state(fmi2FMUstate* state) {
   if (state == nullptr || *state == nullptr) return fmi2OK;
   auto it = states_.find(*state);
-  if (it == states_.end()) return fail(fmi2Error, std::string(fn(Call::FreeFMUstate)) + ": not a state of this instance; nothing was freed");
+  if (it == states_.end())
+    return fail(fmi2Error, std::string(fn(Call::FreeFMUstate)) + ": not a state of this instance; nothing was freed");
   states_.erase(it);
   *state = nullptr;
   return fmi2OK;
