@@ -79,6 +79,20 @@ def native(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return native_build.build_all(tmp_path_factory.mktemp("dist"))
 
 
+@pytest.fixture(scope="module")
+def native3(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """(RIAPCController.fmu, PUMA560Plant.fmu), FMI 3.0 (dist/native-fmi3), of the installed native binaries, one
+    pair per test module; skipped with the reason where they were not built."""
+    from riapc.errors import FmuBuildError
+    from riapc.fmi import native_build
+
+    try:
+        native_build.binaries_dir()
+    except FmuBuildError as exc:
+        pytest.skip(f"native FMU binaries not built ({exc})")
+    return native_build.build_all(tmp_path_factory.mktemp("dist3"), fmi_version=3)
+
+
 @pytest.fixture(scope="session")
 def win64_bins() -> Path:
     """The folder of RIAPCController.dll and PUMA560Plant.dll, cross-compiled once per session with
@@ -94,7 +108,7 @@ def win64_bins() -> Path:
     return cross_build.win64_binaries()
 
 
-_FMU_FIXTURES = {"plant_fmu", "plant_fmu_dir", "controller_fmu", "closed_loop_ssp", "native", "win64_bins"}
+_FMU_FIXTURES = {"plant_fmu", "plant_fmu_dir", "controller_fmu", "closed_loop_ssp", "native", "native3", "win64_bins"}
 _DASK_FIXTURES = {"client"}
 
 

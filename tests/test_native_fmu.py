@@ -19,6 +19,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from native_loops import c_host, host_args
+from native_loops import run_master as _run
+from native_loops import span_params as _span_params
 from riapc.errors import FmuBuildError
 from riapc.fmi import description, interfaces, native_build
 
@@ -132,31 +135,10 @@ def test_self_contained(native_dirs: tuple[Path, Path]) -> None:
             exported = subprocess.run(["nm", "-D", "--defined-only", str(so)], capture_output=True, text=True, check=True).stdout
             if so.stem in ("RIAPCController", "PUMA560Plant"):
                 funcs = re.findall(r" T (\S+)", exported)
-                assert funcs and all(f.startswith("fmi2") for f in funcs), funcs  # nothing else leaks into the host
+                assert funcs and all(f.startswith(("fmi2", "fmi3")) for f in funcs), funcs  # nothing else leaks into the host
 
 
 # ------------------------------------------------------------------ closed loops
-def _span_params(scenario: str, controller: str, t0: float) -> tuple[dict, dict]:
-    """The scenario's FMU parameters (riapc.experiments.fmus), the plant started on the reference at t0."""
-    from riapc.experiments import fmus, scenario as scen
-    from riapc.model import trajectory
-
-    sc = scen.load(scenario)
-    cp, pp, ref = fmus.fmu_parameters(sc, controller)
-    assert ref is None
-    r = trajectory.default_reference("puma560", h=0.001)
-    k = r.index(t0)
-    pp["q_start"], pp["qd_start"] = r.q[k].tolist(), r.qd[k].tolist()
-    return cp, pp
-
-
-def _run(controller_fmu: Path, plant_fmu: Path, cp: dict, pp: dict, t0: float, t1: float):
-    from riapc.fmi.master import CoSimulation
-
-    with CoSimulation(controller_fmu, plant_fmu, h=0.001) as cs:
-        return cs.run(t0, t1, cp, pp, progress=False)
-
-
 @pytest.mark.parametrize("scenario", ["nominal", "uncertain"])
 @pytest.mark.parametrize("name", ["lq_robust", "iapc", "riapc"])
 def test_closed_loop_equals_pythonfmu(native: tuple[Path, Path], controller_fmu: Path, plant_fmu: Path, scenario: str,
@@ -184,25 +166,12 @@ def test_mixed_closed_loop_side_by_side(native: tuple[Path, Path], controller_fm
         assert np.abs(m.q - nat.q).max() <= 1e-9
 
 
-def _host(tmp_path: Path) -> Path:
-    import fmpy
-
-    cc = shutil.which("cc") or shutil.which("gcc")
-    assert cc is not None, "a C compiler is needed to build riapc/fmi/c_host"
-    exe = tmp_path / "fmi2_host"
-    inc = Path(fmpy.__file__).parent / "c-code"
-    subprocess.run([cc, "-std=c11", "-O2", "-Wall", "-Werror", f"-I{inc}", str(ROOT / "riapc" / "fmi" / "c_host" / "fmi2_host.c"),
-                    "-o", str(exe), "-ldl", "-lm"], check=True, capture_output=True, text=True)  # fmt: skip
-    return exe
-
-
 def test_c_host_closed_loop_without_python(native: tuple[Path, Path], native_dirs: tuple[Path, Path], tmp_path: Path) -> None:
     """The C host (env -i: no Python, no PYTHONPATH, no LD_LIBRARY_PATH) runs both native FMUs; = the fmpy master."""
     cp, pp = _span_params("nominal", "riapc", 4.7)
-    exe = _host(tmp_path)
+    exe = c_host("fmi2_host", tmp_path)
     csv = tmp_path / "loop.csv"
-    args = [f"p:{k}={','.join(map(repr, v)) if isinstance(v, list) else str(v).lower() if isinstance(v, bool) else v}"
-            for k, v in pp.items()] + [f"c:{k}={v}" for k, v in cp.items() if k in ("controller", "horizon")]  # fmt: skip
+    args = host_args(cp, pp)
     proc = subprocess.run(["env", "-i", str(exe), str(native_dirs[0]), str(native_dirs[1]), "4.7", "5.3", "0.001", str(csv),
                            *args], capture_output=True, text=True, timeout=300)  # fmt: skip
     assert proc.returncode == 0, proc.stdout + proc.stderr

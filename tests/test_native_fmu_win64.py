@@ -67,10 +67,13 @@ def test_dlls_import_only_windows_system_dlls(win64_bins: Path, binary: str) -> 
 
 
 @pytest.mark.parametrize("binary", ["RIAPCController", "PUMA560Plant"])
-def test_dlls_export_the_undecorated_fmi2_names_of_the_so(win64_bins: Path, binary: str) -> None:
+def test_dlls_export_the_undecorated_fmi2_and_fmi3_names_of_the_so(win64_bins: Path, binary: str) -> None:
+    from fmi3_native import standard_functions
+
     exports = _dll_exports(win64_bins / f"{binary}.dll")
     so = _so_exports(native_build.binaries_dir() / f"{binary}.so")
-    assert "fmi2DoStep" in so and all(n.startswith("fmi2") for n in so), sorted(so)
+    assert "fmi2DoStep" in so and all(n.startswith(("fmi2", "fmi3")) for n in so), sorted(so)
+    assert {n for n in so if n.startswith("fmi3")} == standard_functions(ROOT / "native" / "fmu" / "fmi3" / "fmi3Functions.h")
     assert exports == so
 
 

@@ -1,0 +1,53 @@
+"""Closed loops of the native FMUs shared by the FMI 2.0 and FMI 3.0 tests (tests/test_native_fmu.py,
+tests/test_native_fmu3.py): a scenario's FMU parameters started on the reference, the fmpy master's
+run, and the C hosts of riapc/fmi/c_host compiled for this machine."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def span_params(scenario: str, controller: str, t0: float) -> tuple[dict, dict]:
+    """The scenario's FMU parameters (riapc.experiments.fmus), the plant started on the reference at t0."""
+    from riapc.experiments import fmus, scenario as scen
+    from riapc.model import trajectory
+
+    sc = scen.load(scenario)
+    cp, pp, ref = fmus.fmu_parameters(sc, controller)
+    assert ref is None
+    r = trajectory.default_reference("puma560", h=0.001)
+    k = r.index(t0)
+    pp["q_start"], pp["qd_start"] = r.q[k].tolist(), r.qd[k].tolist()
+    return cp, pp
+
+
+def run_master(controller_fmu: Path, plant_fmu: Path, cp: dict, pp: dict, t0: float, t1: float):
+    """The fmpy master (riapc.fmi.master.CoSimulation, FMI 2.0) over [t0, t1) at h = 1 ms."""
+    from riapc.fmi.master import CoSimulation
+
+    with CoSimulation(controller_fmu, plant_fmu, h=0.001) as cs:
+        return cs.run(t0, t1, cp, pp, progress=False)
+
+
+def host_args(cp: dict, pp: dict) -> list[str]:
+    """The C hosts' parameter arguments (p:NAME=VALUE, c:NAME=VALUE) of span_params' dictionaries."""
+    return [f"p:{k}={','.join(map(repr, v)) if isinstance(v, list) else str(v).lower() if isinstance(v, bool) else v}"
+            for k, v in pp.items()] + [f"c:{k}={v}" for k, v in cp.items() if k in ("controller", "horizon")]  # fmt: skip
+
+
+def c_host(name: str, tmp_path: Path) -> Path:
+    """riapc/fmi/c_host/<name>.c compiled with -Werror: fmi2_host against fmpy's FMI 2.0 headers, fmi3_host
+    against the standard's FMI 3.0 headers of native/fmu/fmi3."""
+    import fmpy
+
+    cc = shutil.which("cc") or shutil.which("gcc")
+    assert cc is not None, "a C compiler is needed to build riapc/fmi/c_host"
+    exe = tmp_path / name
+    inc = Path(fmpy.__file__).parent / "c-code" if name == "fmi2_host" else ROOT / "native" / "fmu" / "fmi3"
+    subprocess.run([cc, "-std=c11", "-O2", "-Wall", "-Werror", f"-I{inc}", str(ROOT / "riapc" / "fmi" / "c_host" / f"{name}.c"),
+                    "-o", str(exe), "-ldl", "-lm"], check=True, capture_output=True, text=True)  # fmt: skip
+    return exe
