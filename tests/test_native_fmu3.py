@@ -469,3 +469,47 @@ def test_c_host_closed_loop_without_python_equals_the_fmi2_master(fmus, native: 
     bad = subprocess.run(["env", "-i", str(exe), str(fmus[0].dir), str(fmus[1].dir), "4.7", "4.8", "0.001", str(csv), "c:horizon=0"],
                          capture_output=True, text=True, timeout=300)  # fmt: skip
     assert bad.returncode == 2 and "fmi3ExitInitializationMode: parameter horizon = 0" in bad.stderr, bad.stderr
+
+
+def test_wine_fmi3_closed_loop_matches_linux(win64_bins: Path, tmp_path: Path) -> None:
+    """The FMI 3.0 FMUs with x86_64-linux and x86_64-windows binaries: fmi3_host built for Windows runs the DLLs
+    under Wine (a resource path Z:\\...\\resources\\ in a folder whose name has a space, '%', '#' and '&'),
+    fmi3_host built for Linux the .so of the same FMUs; the loops agree."""
+    import os
+    import shutil
+
+    from riapc.fmi import cross_build, native_build
+
+    wine = shutil.which("wine")
+    if wine is None:
+        pytest.skip("wine missing (Debian/Ubuntu: apt-get install --no-install-recommends wine64 wine)")
+    gcc = shutil.which(cross_build.MINGW_CXX.replace("g++", "gcc"))
+    assert gcc is not None
+    pair = native_build.build_all(tmp_path / "dist", platforms=("linux64", "win64"), win64_dir=win64_bins, fmi_version=3)
+    base = tmp_path / "win 64 %41 #&"
+    dirs = []
+    for fmu, ident in zip(pair, ("RIAPCController", "PUMA560Plant")):
+        with zipfile.ZipFile(fmu) as z:
+            assert {f"binaries/x86_64-linux/{ident}.so", f"binaries/x86_64-windows/{ident}.dll"} <= set(z.namelist())
+            z.extractall(base / ident)
+        dirs.append(base / ident)
+    exe = c_host("fmi3_host", tmp_path)
+    win_exe = tmp_path / "fmi3_host.exe"
+    subprocess.run([gcc, "-std=c11", "-O2", "-Wall", "-Werror", f"-I{ROOT / 'native' / 'fmu' / 'fmi3'}",
+                    str(ROOT / "riapc" / "fmi" / "c_host" / "fmi3_host.c"), "-o", str(win_exe), "-static"],
+                   check=True, capture_output=True, text=True)  # fmt: skip
+    cp, pp = span_params("nominal", "riapc", 4.7)
+    args = host_args(cp, pp)
+    lin = subprocess.run(["env", "-i", str(exe), *map(str, dirs), "4.7", "5.3", "0.001", str(tmp_path / "linux.csv"), *args],
+                         capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert lin.returncode == 0, lin.stdout + lin.stderr
+    win = subprocess.run([wine, str(win_exe), *["Z:" + str(d).replace("/", "\\") for d in dirs], "4.7", "5.3", "0.001",
+                          "Z:" + str(tmp_path / "wine.csv"), *args], capture_output=True, text=True, timeout=1200,
+                         env=dict(os.environ, WINEDEBUG="-all"))  # fmt: skip
+    assert win.returncode == 0, win.stdout + win.stderr[-3000:]
+    assert "libpython no" in win.stdout, win.stdout
+    a, b = (np.loadtxt(tmp_path / f, delimiter=",") for f in ("linux.csv", "wine.csv"))
+    assert a.shape == b.shape == (600, 13) and np.array_equal(a[:, 0], b[:, 0])
+    # The same arithmetic from another compiler and libm (mingw's): ulp-level differences per step that the
+    # stable loop does not grow; 1e-9 rad as for the FMI 2.0 Wine loop (tests/test_native_fmu_win64.py).
+    assert np.abs(a[:, 1:7] - b[:, 1:7]).max() <= 1e-9
