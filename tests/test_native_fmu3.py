@@ -410,3 +410,15 @@ def test_unsupported_functions_answer_error_naming_themselves_and_why(fmus, stat
         assert inst.last().startswith(f"sm_{state}: {name}: not provided") and why in inst.last(), inst.last()
     assert inst.serialize() == before
     assert set(UNSUPPORTED) < standard_functions(HEADER)
+
+
+def test_host_text_is_clipped_in_messages(fmus) -> None:
+    """A 100 kB instance name, instantiationToken or resourcePath is echoed clipped to 200 bytes (issue 18)."""
+    c = fmus[0]
+    for kw in ({"token": "{" + "g" * 100_000 + "}"}, {"resources": "/" + "r" * 100_000 + "/"}, {"name": "n" * 100_000, "event_mode": True}):
+        assert c.instantiate(**kw) is None
+        msg = c.last_messages[-1][2]
+        assert "...[truncated, 100" in msg and len(msg) < 2000, msg[:300]
+    inst = c.instantiate("n" * 100_000)
+    assert inst.do_step(0.0, H)[0] == ERROR
+    assert inst.last().startswith("n" * 200 + "...[truncated, 100000 bytes]: fmi3DoStep: not allowed in Instantiated") and len(inst.last()) < 500
