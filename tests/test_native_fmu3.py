@@ -415,7 +415,8 @@ def test_unsupported_functions_answer_error_naming_themselves_and_why(fmus, stat
 def test_host_text_is_clipped_in_messages(fmus) -> None:
     """A 100 kB instance name, instantiationToken or resourcePath is echoed clipped to 200 bytes (issue 18)."""
     c = fmus[0]
-    for kw in ({"token": "{" + "g" * 100_000 + "}"}, {"resources": "/" + "r" * 100_000 + "/"}, {"name": "n" * 100_000, "event_mode": True}):
+    long = ({"token": "{" + "g" * 100_000 + "}"}, {"resources": "/" + "r" * 100_000 + "/"}, {"name": "n" * 100_000, "event_mode": True})
+    for kw in long:
         assert c.instantiate(**kw) is None
         msg = c.last_messages[-1][2]
         assert "...[truncated, 100" in msg and len(msg) < 2000, msg[:300]
