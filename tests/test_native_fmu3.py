@@ -422,4 +422,5 @@ def test_host_text_is_clipped_in_messages(fmus) -> None:
         assert "...[truncated, 100" in msg and len(msg) < 2000, msg[:300]
     inst = c.instantiate("n" * 100_000)
     assert inst.do_step(0.0, H)[0] == ERROR
-    assert inst.last().startswith("n" * 200 + "...[truncated, 100000 bytes]: fmi3DoStep: not allowed in Instantiated") and len(inst.last()) < 500
+    assert inst.last().startswith("n" * 200 + "...[truncated, 100000 bytes]: fmi3DoStep: not allowed in Instantiated")
+    assert len(inst.last()) < 500
