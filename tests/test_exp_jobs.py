@@ -76,9 +76,10 @@ def test_cli_reports_wall_time_and_realtime_factor(tmp_path: Path, capsys: pytes
     assert f"{doc['realtime_factor']:.2f} x real time" in printed and "0.2 s simulated" in printed
     # where the time went (issue 22): every phase, in the JSON, the summary.md and the last lines printed
     times = doc["time_s"]
-    assert list(times) == ["references", "fmus", "runs", "figures", "other", "total"]
+    startup = ["startup"] if timing.process_age() is not None else []  # the process's age: Linux only
+    assert list(times) == [*startup, "references", "fmus", "runs", "figures", "other", "total"]
     assert all(v >= 0.0 for v in times.values()) and times["runs"] > 0.0
-    # the phases telescope to the total: each lap is exact (Sterbenz: readings within a factor 2), their sum rounds <= 5 eps
+    # the phases telescope to the total: each lap is exact (Sterbenz: readings within a factor 2), the sums round <= 7 eps
     assert sum(v for k, v in times.items() if k != "total") == pytest.approx(times["total"], rel=1e-12, abs=1e-12)
     assert times["total"] >= doc["wall_s_total"]  # the CLI's laps start before the scenarios are loaded
     table = timing.format_timing(times, 2, 2)

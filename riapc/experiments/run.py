@@ -251,7 +251,7 @@ def main(args: argparse.Namespace) -> int:
     ``t_start``, ``t_stop``, ``quiet``, ``jobs`` (None: :func:`default_jobs`), ``set`` (list of
     ``name=value``: controller settings of every scenario, parsed by :func:`riapc.control.schema.parse`).
     """
-    laps = Laps()  # where the time went: from here, the scenarios' references included
+    laps = Laps(startup=True)  # where the time went: the start of the process, the imports, the scenarios' references
     scenarios = load_scenarios(args.scenario or None, getattr(args, "t_start", None), getattr(args, "t_stop", None))
     changes = {}
     if getattr(args, "interpolation", None):  # core = "auto" (the default) runs the tail on the numpy core

@@ -9,13 +9,15 @@ its shape.
 
 from __future__ import annotations
 
+import os
 import time
 from typing import Mapping
 
-__all__ = ["PHASES", "Laps", "format_timing"]
+__all__ = ["PHASES", "Laps", "format_timing", "process_age"]
 
 #: The phases of ``riapc run`` in the order they happen, with the label of their table row.
 PHASES = {
+    "startup": "startup: Python and the imports",
     "references": "setup: scenarios and their references",
     "fmus": "setup: FMUs (found or built)",
     "runs": "runs",
@@ -23,12 +25,32 @@ PHASES = {
 }
 
 
-class Laps:
-    """A lap timer on :func:`time.perf_counter` (wall time, seconds)."""
+def process_age() -> float | None:
+    """Seconds since this process started (Linux: ``/proc``, 10 ms steps), or None where unknown."""
+    try:
+        with open("/proc/self/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()  # after the command name: fields 3, 4, ...
+        with open("/proc/uptime") as f:
+            uptime = float(f.read().split()[0])
+        return max(0.0, uptime - int(fields[19]) / os.sysconf("SC_CLK_TCK"))  # field 22: start time [ticks]
+    except (OSError, ValueError, IndexError, AttributeError):
+        return None
 
-    def __init__(self) -> None:
+
+class Laps:
+    """A lap timer on :func:`time.perf_counter` (wall time, seconds).
+
+    ``startup=True``: the process's age so far (:func:`process_age`) is the first phase,
+    ``"startup"`` (the interpreter and the imports before the caller), where it is known.
+    """
+
+    def __init__(self, startup: bool = False) -> None:
         self._start = self._last = time.perf_counter()
         self._phases: dict[str, float] = {}
+        age = process_age() if startup else None
+        self._before = 0.0 if age is None else age
+        if age is not None:
+            self._phases["startup"] = age
 
     def mark(self, phase: str) -> None:
         """Book the time since the previous mark (or the start) to ``phase``."""
@@ -37,9 +59,9 @@ class Laps:
         self._last = now
 
     def seconds(self) -> dict[str, float]:
-        """``{phase: s, ..., "other": s since the last mark, "total": s since the start}`` [s]."""
+        """``{phase: s, ..., "other": s since the last mark, "total": s since the start, with ``"startup"``}`` [s]."""
         now = time.perf_counter()
-        return {**self._phases, "other": now - self._last, "total": now - self._start}
+        return {**self._phases, "other": now - self._last, "total": (now - self._start) + self._before}
 
 
 def format_timing(time_s: Mapping[str, float], runs: int | None = None, jobs: int | None = None) -> str:
