@@ -4,6 +4,7 @@ run, and the C hosts of riapc/fmi/c_host compiled for this machine."""
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -51,3 +52,26 @@ def c_host(name: str, tmp_path: Path) -> Path:
     subprocess.run([cc, "-std=c11", "-O2", "-Wall", "-Werror", f"-I{inc}", str(ROOT / "riapc" / "fmi" / "c_host" / f"{name}.c"),
                     "-o", str(exe), "-ldl", "-lm"], check=True, capture_output=True, text=True)  # fmt: skip
     return exe
+
+
+def dynamic_symbols(so: Path) -> dict[str, str]:
+    """Every defined symbol of the binary's dynamic symbol table, name -> nm type letter (T, W, V, u, B, D...)."""
+    text = subprocess.run(["nm", "-D", "--defined-only", str(so)], capture_output=True, text=True, check=True).stdout
+    return {m.group(2): m.group(1) for m in re.finditer(r"^\S*\s+(\S)\s+(\S+)$", text, re.M)}
+
+
+#: A subprocess that dlopens the binary, checks it is in /proc/self/maps, dlcloses it and prints
+#: whether it is still mapped (a library marked NODELETE, e.g. for a GNU unique symbol, stays).
+DLCLOSE_CHECK = """
+import ctypes, os, sys
+path = os.path.realpath(sys.argv[1])
+def mapped():
+    with open("/proc/self/maps") as f:
+        return any(line.rstrip().endswith(path) for line in f)
+libc = ctypes.CDLL(None)
+libc.dlclose.argtypes = [ctypes.c_void_p]
+lib = ctypes.CDLL(path, mode=os.RTLD_LOCAL | os.RTLD_NOW)
+assert mapped(), "not mapped after dlopen"
+assert libc.dlclose(lib._handle) == 0
+print("mapped" if mapped() else "unmapped")
+"""

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from native_loops import c_host, host_args
+from native_loops import DLCLOSE_CHECK, c_host, dynamic_symbols, host_args
 from native_loops import run_master as _run
 from native_loops import span_params as _span_params
 from riapc.errors import FmuBuildError
@@ -132,10 +132,21 @@ def test_self_contained(native_dirs: tuple[Path, Path]) -> None:
             dyn = subprocess.run(["readelf", "-d", str(so)], capture_output=True, text=True, check=True).stdout
             if so.name.startswith(("RIAPCController", "PUMA560Plant")):
                 assert "RUNPATH" in dyn and "[$ORIGIN]" in dyn, dyn
-            exported = subprocess.run(["nm", "-D", "--defined-only", str(so)], capture_output=True, text=True, check=True).stdout
             if so.stem in ("RIAPCController", "PUMA560Plant"):
-                funcs = re.findall(r" T (\S+)", exported)
-                assert funcs and all(f.startswith(("fmi2", "fmi3")) for f in funcs), funcs  # nothing else leaks into the host
+                # Every defined dynamic symbol, of any type (W, V, u: libstdc++'s templates and typeinfo), is an fmi2/fmi3 function.
+                syms = dynamic_symbols(so)
+                assert "fmi2DoStep" in syms and "fmi3DoStep" in syms, sorted(syms)
+                leaks = {n: t for n, t in syms.items() if t != "T" or not n.startswith(("fmi2", "fmi3"))}
+                assert leaks == {}, leaks  # nothing else leaks into the host
+
+
+@pytest.mark.parametrize("binary", ["RIAPCController", "PUMA560Plant"])
+def test_dlclose_unmaps_the_binary(native_dirs: tuple[Path, Path], binary: str) -> None:
+    """dlopen + dlclose in a fresh process unmaps the library: no GNU unique symbol marks it NODELETE."""
+    so = native_dirs[binary == "PUMA560Plant"] / "binaries" / "linux64" / f"{binary}.so"
+    run = subprocess.run([sys.executable, "-c", DLCLOSE_CHECK, str(so)], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.strip() == "unmapped", run.stdout + run.stderr
 
 
 # ------------------------------------------------------------------ closed loops

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import ctypes
 import re
-import subprocess
 import zipfile
 from pathlib import Path
 
@@ -17,6 +16,7 @@ import numpy as np
 import pytest
 
 from fmi3_native import DISCARD, ERROR, OK, VR, Fmu3, Instance3, standard_functions
+from native_loops import dynamic_symbols
 from riapc.fmi.calls import FmuInstance
 
 pytestmark = pytest.mark.fmu
@@ -79,8 +79,9 @@ def _steps(inst: Instance3, t0: float, n: int) -> float:
 @pytest.mark.parametrize("which", [0, 1])
 def test_exports_every_fmi3_function_beside_the_fmi2_ones(fmus, which: int) -> None:
     so = fmus[which].dir / "binaries" / "x86_64-linux" / f"{fmus[which].model}.so"
-    text = subprocess.run(["nm", "-D", "--defined-only", str(so)], capture_output=True, text=True, check=True).stdout
-    funcs = set(re.findall(r" T (\S+)", text))
+    syms = dynamic_symbols(so)  # every defined dynamic symbol, of any type
+    assert {n: t for n, t in syms.items() if t != "T"} == {}, syms
+    funcs = set(syms)
     standard = standard_functions(HEADER)
     assert len(standard) == 75  # fmi3Functions.h of FMI 3.0 (the Modelica Association's header, native/fmu/fmi3)
     assert {f for f in funcs if f.startswith("fmi3")} == standard

@@ -53,9 +53,12 @@ def _dll_exports(dll: Path) -> set[str]:
 
 
 def _so_exports(so: Path) -> set[str]:
-    """Defined global functions of the .so's dynamic symbol table."""
-    text = subprocess.run(["objdump", "-T", str(so)], check=True, capture_output=True, text=True).stdout
-    return {line.split()[-1] for line in text.splitlines() if " DF .text" in line and " g " in line}
+    """Every defined symbol of the .so's dynamic symbol table (any type), each asserted to be a function (T)."""
+    from native_loops import dynamic_symbols
+
+    syms = dynamic_symbols(so)
+    assert {n: t for n, t in syms.items() if t != "T"} == {}, syms
+    return set(syms)
 
 
 @pytest.mark.parametrize("binary", ["RIAPCController", "PUMA560Plant"])

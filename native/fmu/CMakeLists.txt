@@ -73,6 +73,10 @@ function(riapc_fmu_binary id)  # id = the modelIdentifier; ARGN = the model's ow
   target_link_libraries(${id} PRIVATE ${_fmu_core} riapc_pinocchio)
   riapc_fmu_options(${id})
   target_link_options(${id} PRIVATE -Wl,--no-undefined -Wl,--exclude-libs,ALL)
+  if(NOT WIN32)  # only fmi2*/fmi3* in the dynamic symbol table (the mingw DLLs export only the dllexport'ed names)
+    target_link_options(${id} PRIVATE "-Wl,--version-script=${CMAKE_CURRENT_SOURCE_DIR}/exports.map")
+    set_property(TARGET ${id} APPEND PROPERTY LINK_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/exports.map")
+  endif()
   set_target_properties(${id} PROPERTIES
     PREFIX "" OUTPUT_NAME "${id}"
     CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON
