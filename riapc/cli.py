@@ -132,6 +132,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--engine", choices=("fmu", "library"), default="fmu", help="through the FMUs (default) or the library")
     s.add_argument("--fmu", choices=("python", "native"), default="python",
                    help="which FMUs the fmu engine runs: the pythonfmu pair (default) or the native pair (no Python inside)")
+    s.add_argument("--fmi-version", choices=("2", "3"), default="2",
+                   help="FMI version of the FMUs: 2 (default) or 3 (with --fmu native: the FMI 3.0 pair, docs/fmi3.md)")
     s.add_argument("--core", choices=schema.of("core").choices, default=None,
                    help="controller core of the library engine: auto (the default: native wherever it implements "
                         "the settings, else numpy), native (compiled) or numpy (the reference)")

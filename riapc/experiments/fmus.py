@@ -20,7 +20,7 @@ from riapc.fmi import description, fmubuild, native_build, parameters
 from riapc.model import robots, trajectory
 
 __all__ = ["FmuScenarioError", "FMU_KINDS", "CONTROLLER_FMU", "PLANT_FMU", "FMU_LAYERS", "fmu_variable_names", "fmu_parameters", "ensure_fmus",
-           "fmu_kind"]
+           "fmi_version_of", "fmu_kind"]
 
 #: FMU file names (class names of the fmu_src scripts).
 CONTROLLER_FMU = "RIAPCController.fmu"
@@ -117,12 +117,13 @@ def _fresh(fmu: Path, sources: Sequence[Path]) -> bool:
 FMU_KINDS = ("python", "native")
 
 
-def ensure_fmus(out: str | Path, dist: str | Path = "dist", kind: str = "python") -> tuple[Path, Path]:
+def ensure_fmus(out: str | Path, dist: str | Path = "dist", kind: str = "python", fmi_version: int = 2) -> tuple[Path, Path]:
     """RIAPCController.fmu and PUMA560Plant.fmu, up to date with the sources; built when missing.
 
-    ``kind="native"``: the native FMUs (no Python inside) in ``<out>/fmu/native``, packaged from the
-    binaries ``pip install .`` compiled (:func:`riapc.fmi.native_build.build_all`) unless those
-    there are newer than the binaries and the sources.
+    ``kind="native"``: the native FMUs (no Python inside) in ``<out>/fmu/native`` (``fmi_version=3``:
+    the FMI 3.0 ones in ``<out>/fmu/native-fmi3``), packaged from the binaries ``pip install .``
+    compiled (:func:`riapc.fmi.native_build.build_all`) unless those there are newer than the
+    binaries and the sources.  The pythonfmu FMUs are FMI 2.0 only.
 
     Uses ``dist/`` when both FMUs there are newer than ``fmu_src/*.py`` and the bundled layers
     they run (``riapc/{errors,__init__}.py`` and ``riapc/`` :data:`FMU_LAYERS`), else ``<out>/fmu``
@@ -135,14 +136,16 @@ def ensure_fmus(out: str | Path, dist: str | Path = "dist", kind: str = "python"
     """
     if kind not in FMU_KINDS:
         raise RunnerError(f"--fmu: expected one of {FMU_KINDS}, got {kind!r}")
+    if fmi_version not in native_build.FMI_VERSIONS or (fmi_version == 3 and kind != "native"):
+        raise RunnerError(f"--fmi-version {fmi_version}: expected 2, or 3 with --fmu native (the pythonfmu FMUs are FMI 2.0)")
     sources = _fmu_sources()
     if kind == "native":  # re-packaged when older than the compiled binaries or the sources they read
         binaries = sorted(native_build.binaries_dir().iterdir())
-        folder = Path(out) / "fmu" / native_build.NATIVE_DIR
+        folder = Path(out) / "fmu" / native_build.NATIVE_DIRS[fmi_version]
         c, p = folder / CONTROLLER_FMU, folder / PLANT_FMU
         if _fresh(c, [*sources, *binaries]) and _fresh(p, [*sources, *binaries]):
             return c, p
-        return native_build.build_all(Path(out) / "fmu")
+        return native_build.build_all(Path(out) / "fmu", fmi_version=fmi_version)
     for folder in (Path(dist), Path(out) / "fmu"):
         c, p = folder / CONTROLLER_FMU, folder / PLANT_FMU
         if _fresh(c, sources) and _fresh(p, sources):
@@ -152,6 +155,11 @@ def ensure_fmus(out: str | Path, dist: str | Path = "dist", kind: str = "python"
     c = fmubuild.build(src / "riapc_controller.py", folder)
     p = fmubuild.build(src / "puma560_plant.py", folder)
     return c, p
+
+
+def fmi_version_of(fmu: str | Path) -> int:
+    """The FMI major version of an FMU (2 or 3), from its model description's ``fmiVersion``."""
+    return int(description.read(fmu).fmi_version.split(".")[0] or 2)
 
 
 def fmu_kind(fmu: str | Path) -> str | None:

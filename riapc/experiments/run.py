@@ -28,7 +28,7 @@ from riapc.errors import FmuScenarioError, RunnerError
 from riapc.experiments import scenario as scen
 from riapc.experiments.batch import EngineSpec, run_batch
 from riapc.experiments.engines import ENGINES, Outcome, steps_of
-from riapc.experiments.fmus import ensure_fmus, fmu_kind, fmu_parameters, fmu_variable_names
+from riapc.experiments.fmus import ensure_fmus, fmi_version_of, fmu_kind, fmu_parameters, fmu_variable_names
 from riapc.experiments.provenance import provenance, run_provenance
 from riapc.experiments.variants import Variant, of_controllers
 from riapc.report import plots
@@ -129,6 +129,7 @@ def run_scenarios(
     jobs: int = 1,
     fmu: str = "python",
     laps: Laps | None = None,
+    fmi_version: int = 2,
 ) -> dict[str, Any]:
     """Run every controller on each scenario and write the results into ``out``.
 
@@ -151,6 +152,9 @@ def run_scenarios(
     fmu : {"python", "native"}
         Which FMUs the ``"fmu"`` engine co-simulates when ``fmus`` is not given: the pythonfmu pair
         (the design card's, default) or the native pair (C++, no Python inside; docs/native_fmu.md).
+    fmi_version : {2, 3}
+        With ``fmu="native"``: the FMI 2.0 pair (default) or the FMI 3.0 pair of the same binaries
+        (docs/fmi3.md); given ``fmus``, their own version.
     jobs : int
         Runs at a time, on worker processes (:func:`riapc.experiments.batch.run_batch`); 1 runs
         them one after the other in this process.  The files and numbers do not depend on it.
@@ -161,9 +165,9 @@ def run_scenarios(
     Returns
     -------
     dict
-        The summary document ``{"engine", "fmu", "provenance", "out", "runs": [...], "files", "figures",
-        "jobs", "wall_s_total", "realtime_factor", "time_s"}``: ``fmu`` is the FMU kind ("python" or
-        "native", None for the library engine), ``provenance`` the run-independent part of how
+        The summary document ``{"engine", "fmu", "fmi_version", "provenance", "out", "runs": [...], "files",
+        "figures", "jobs", "wall_s_total", "realtime_factor", "time_s"}``: ``fmu`` is the FMU kind ("python" or
+        "native", None for the library engine), ``fmi_version`` theirs (2 or 3), ``provenance`` the run-independent part of how
         the results were made (:func:`riapc.experiments.provenance.provenance`: riapc's version
         and git commit, the platform, the package versions); each run is a :func:`run_record` (in the order
         scenario by scenario, controller by controller, whatever order they ended in);
@@ -184,6 +188,8 @@ def run_scenarios(
         raise RunnerError(f"engine: expected one of {ENGINES}, got {engine!r}")
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise RunnerError(f"--jobs: expected an integer >= 1, got {jobs!r}")
+    if fmi_version != 2 and (engine, fmu, fmus) != ("fmu", "native", None):
+        raise RunnerError(f"--fmi-version {fmi_version}: only the native FMUs are FMI 3.0; use --engine fmu --fmu native")
     loaded = [s if isinstance(s, scen.Scenario) else scen.load(s) for s in (scenarios or DEFAULT_SCENARIOS)]
     laps.mark("references")
     names = [s.name for s in loaded]
@@ -198,12 +204,13 @@ def run_scenarios(
     if why is not None:
         raise RunnerError(f"--out: {why}")
     spec = EngineSpec(engine)
-    kind = None
+    kind = version = None
     if engine == "fmu":
         for sc, c in items:  # refuse what the FMUs cannot express before running (or building) anything
             fmu_parameters(sc, c)
-        c_fmu, p_fmu = fmus if fmus is not None else ensure_fmus(out, kind=fmu)
+        c_fmu, p_fmu = fmus if fmus is not None else ensure_fmus(out, kind=fmu, fmi_version=fmi_version)
         kind = fmu if fmus is None else fmu_kind(c_fmu)
+        version = fmi_version_of(c_fmu)
         spec = EngineSpec(engine, (str(c_fmu), str(p_fmu)))
         variables = (fmu_variable_names(c_fmu), fmu_variable_names(p_fmu))
         for sc, c in items:
@@ -226,7 +233,7 @@ def run_scenarios(
     finally:
         display.close()
     laps.mark("runs")
-    doc: dict[str, Any] = {"engine": engine, "fmu": kind, "provenance": provenance(), "out": str(out), "runs": [],
+    doc: dict[str, Any] = {"engine": engine, "fmu": kind, "fmi_version": version, "provenance": provenance(), "out": str(out), "runs": [],
                            "files": [], "figures": []}
     for i, (sc, name) in enumerate(items):
         doc["runs"].append(run_record(sc, name, done[i], engine, kind, tags[i]))
@@ -278,7 +285,7 @@ def main(args: argparse.Namespace) -> int:
     jobs = getattr(args, "jobs", None)
     jobs = default_jobs() if jobs is None else jobs
     doc = run_scenarios(scenarios, args.controller, Path(args.out), engine=args.engine, progress=not args.quiet,
-                        jobs=jobs, fmu=fmu, laps=laps)
+                        jobs=jobs, fmu=fmu, laps=laps, fmi_version=int(getattr(args, "fmi_version", 2)))
     print(format_summary(doc))
     out = Path(args.out)
     print(f"wrote {out / 'summary.json'}, {out / 'summary.md'}, {len(doc['files'])} CSV and {len(doc['figures'])} PNG files into {out}")

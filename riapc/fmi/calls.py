@@ -18,6 +18,7 @@ The errors, the log messages and the fmi2 callbacks live in :mod:`riapc.fmi.call
 from __future__ import annotations
 
 import ctypes
+import functools
 import shutil
 import sys
 import tempfile
@@ -39,7 +40,8 @@ __all__ = ["STATUS_LABELS", "CosimError", "FmiCallError", "StepDiscarded", "Cosi
 
 
 class FmuInstance:
-    """One FMI 2.0 co-simulation instance of an FMU (call layer + Pythonic layer).
+    """One FMI 2.0 co-simulation instance of an FMU (call layer + Pythonic layer; FMI 3.0:
+    :class:`riapc.fmi.calls3.FmuInstance3`, the same layer, and :func:`riapc.fmi.calls3.open_instance`).
 
     Parameters
     ----------
@@ -60,6 +62,12 @@ class FmuInstance:
     variables : dict
         ``{name: riapc.fmi.description.ScalarVariable}`` from the model description.
     """
+
+    #: The FMI version, and the FMI functions of the hot path (:meth:`bind`, :meth:`stepper`; riapc.fmi.master).
+    FMI_VERSION = 2
+    HOT = {"get_real": "fmi2GetReal", "set_real": "fmi2SetReal", "get_boolean": "fmi2GetBoolean", "do_step": "fmi2DoStep"}
+    #: The C type of a Boolean value (fmi2Boolean is an int).
+    BOOLEAN: Any = ctypes.c_int
 
     def __init__(self, fmu: str | Path, instance_name: str, unzip_dir: str | Path | None = None, logging_on: bool = True) -> None:
         fmu = Path(fmu)
@@ -150,7 +158,7 @@ class FmuInstance:
         try:
             out = fn(*args)
         except FMICallException as exc:
-            cls = StepDiscarded if exc.status == 2 and call == "fmi2DoStep" else FmiCallError
+            cls = StepDiscarded if exc.status == 2 and call.endswith("DoStep") else FmiCallError
             raise cls(call, self.name, int(exc.status), self.recent()) from None
         if logged and self.messages.errors > errors:
             raise FmiCallError(call, self.name, 3, [m for st, m in self.messages.since(count) if st >= 3], logged=True)
@@ -159,7 +167,7 @@ class FmuInstance:
     def _check(self, call: str, status: int) -> None:
         """Status check of the raw hot-path calls (same rules as :meth:`_call`)."""
         if status > 1:
-            cls = StepDiscarded if status == 2 and call == "fmi2DoStep" else FmiCallError
+            cls = StepDiscarded if status == 2 and call.endswith("DoStep") else FmiCallError
             raise cls(call, self.name, int(status), self.recent())
 
     def raw(self, fname: str) -> Callable[..., int]:
@@ -294,16 +302,19 @@ class FmuInstance:
         """
         params = dict(params or {})
         self.check_parameters(params)
-        self._call("fmi2SetupExperiment", self.fmu.setupExperiment, None, float(t_start), t_stop)
-        self._call("fmi2EnterInitializationMode", self.fmu.enterInitializationMode)
+        self._enter_initialization(float(t_start), t_stop)
         for name, value in params.items():
             self.set(name, value)
         mark = self.messages.count
-        self._call("fmi2ExitInitializationMode", self.fmu.exitInitializationMode, logged=False)
+        self._call(f"fmi{self.FMI_VERSION}ExitInitializationMode", self.fmu.exitInitializationMode, logged=False)
         errors = [m for s, m in self.messages.since(mark) if s >= 3]
         if errors:
             raise CosimParameterError(f"{self.md.model_name} ({self.name}): rejected at initialisation: " + "; ".join(errors))
         self.time = float(t_start)
+
+    def _enter_initialization(self, t_start: float, t_stop: float | None) -> None:
+        self._call("fmi2SetupExperiment", self.fmu.setupExperiment, None, t_start, t_stop)
+        self._call("fmi2EnterInitializationMode", self.fmu.enterInitializationMode)
 
     def do_step(self, t: float, h: float) -> None:
         """``fmi2DoStep(t, h)``; raises :class:`StepDiscarded` / :class:`FmiCallError`."""
@@ -338,6 +349,21 @@ class FmuInstance:
         vr_arr = (ctypes.c_uint * len(vrs))(*vrs)
         val = (ctypes.c_double * len(vrs))()
         return vr_arr, val, np.ctypeslib.as_array(val)
+
+    def layout(self, base: str) -> tuple[list[int], int]:
+        """``(value references, number of values)`` of a variable or a vector base name (one reference per scalar)."""
+        names = self.names(base)
+        return self.vr(names), len(names)
+
+    def bind(self, call: str, vr: Any, n_vr: int, values: Any, n_values: int) -> Callable[[], int]:
+        """The raw :data:`HOT` ``call`` (``get_real``, ``set_real``, ``get_boolean``) on fixed arrays, as a
+        call without arguments that returns the status (``n_values`` is FMI 3.0's; here it equals ``n_vr``)."""
+        return functools.partial(self.raw(self.HOT[call]), self.fmu.component, vr, n_vr, values)
+
+    def stepper(self) -> Callable[[float, float], int]:
+        """``step(t, h) -> status``: the raw ``fmi2DoStep(t, h, noSetFMUStatePriorToCurrentPoint = true)``."""
+        f, component = self.raw(self.HOT["do_step"]), self.fmu.component
+        return lambda t, h: f(component, t, h, 1)
 
     def close(self) -> None:
         """terminate + freeInstance, then remove the extracted folder (idempotent; FMI errors are ignored here)."""

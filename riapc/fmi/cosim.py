@@ -5,6 +5,8 @@ The master is split by layer, as in FMPy itself:
 * :mod:`riapc.fmi.calls`: the call layer (every FMI status checked in one place; fmpy's
   ``FMICallException`` -> :class:`FmiCallError`, a discarded step -> :class:`StepDiscarded`) and the
   Pythonic layer :class:`FmuInstance` (variables by name, typed from the model description);
+  :mod:`riapc.fmi.calls3`: the same for FMI 3.0 (:class:`FmuInstance3`, arrays by base name;
+  :func:`open_instance` picks by the FMU's ``fmiVersion``);
 * :mod:`riapc.fmi.master`: :class:`CoSimulation`, the fixed-step master wired by name from the
   interface tables (:mod:`riapc.fmi.interfaces`); :func:`cosimulate` (here) runs it once;
 * :mod:`riapc.fmi.overhead`: :func:`overhead_benchmark` (library loop vs FMUs).
@@ -19,6 +21,7 @@ from typing import Any, Mapping
 
 from riapc.errors import CosimParameterError
 from riapc.fmi.calls import STATUS_LABELS, CosimError, FmiCallError, FmuInstance, StepDiscarded
+from riapc.fmi.calls3 import FmuInstance3, open_instance
 from riapc.fmi.master import CoSimulation
 from riapc.fmi.overhead import overhead_benchmark
 from riapc.sim.simulate import DivergenceError, Trace
@@ -29,6 +32,8 @@ __all__ = [
     "StepDiscarded",
     "CosimParameterError",
     "FmuInstance",
+    "FmuInstance3",
+    "open_instance",
     "CoSimulation",
     "cosimulate",
     "overhead_benchmark",

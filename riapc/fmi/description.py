@@ -1,5 +1,9 @@
 """``modelDescription.xml``: the one place of riapc that parses it (standard library only, no fmpy).
 
+FMI 2.0 and FMI 3.0 alike: an FMI 3.0 variable (``<Float64>``, ``<Int32>``, ...) is one
+:class:`ScalarVariable` whose ``type`` is its element name and whose ``dimensions`` say its shape;
+the ``guid`` of an FMI 3.0 description is its ``instantiationToken``.
+
 :func:`parse` turns the XML text into an element tree (used by the build to complete it);
 :func:`read` returns a :class:`ModelDescription` of an FMU file or extracted folder (used by the
 master, the SSP writer and the parameter mapping).
@@ -35,6 +39,8 @@ class ScalarVariable:
     """1-based position in ``ModelVariables`` (what ``ModelStructure`` refers to)."""
     items: tuple[tuple[str, int], ...] | None = None
     """An Enumeration's ``(item name, value)`` pairs from its ``declaredType`` (None otherwise)."""
+    dimensions: tuple[tuple[int | None, int | None], ...] = ()
+    """FMI 3.0: ``(start, valueReference)`` of each ``<Dimension>`` (an array); () for a scalar."""
 
     def item_value(self, name: str) -> int:
         """The value of the enumeration item ``name``.
@@ -61,6 +67,7 @@ class ModelDescription:
     """The co-simulation ``modelIdentifier`` (None: no co-simulation interface)."""
     variables: tuple[ScalarVariable, ...]
     default_experiment: dict[str, float]
+    fmi_version: str = "2.0"
 
     @property
     def by_name(self) -> dict[str, ScalarVariable]:
@@ -118,10 +125,11 @@ def read_xml(fmu: str | Path) -> bytes:
 
 
 def _enumerations(root: ET.Element) -> dict[str, tuple[tuple[str, int], ...]]:
-    """``{SimpleType name: ((item name, value), ...)}`` of the Enumeration types in ``TypeDefinitions``."""
+    """``{type name: ((item name, value), ...)}`` of the enumeration types in ``TypeDefinitions``
+    (FMI 2.0 ``SimpleType/Enumeration``, FMI 3.0 ``EnumerationType``)."""
     out = {}
-    for st in root.findall("TypeDefinitions/SimpleType"):
-        en = st.find("Enumeration")
+    for st in root.findall("TypeDefinitions/*"):
+        en = st.find("Enumeration") if st.tag == "SimpleType" else st if st.tag == "EnumerationType" else None
         if en is None:
             continue
         try:
@@ -136,6 +144,8 @@ def _variables(root: ET.Element) -> tuple[ScalarVariable, ...]:
     if mv is None:
         raise FmuError("xml: no ModelVariables element")
     enums = _enumerations(root)
+    if root.get("fmiVersion", "").startswith("3."):
+        return tuple(_variable3(el, index, enums) for index, el in enumerate(mv, start=1))
     out = []
     for index, sv in enumerate(mv.findall("ScalarVariable"), start=1):
         typed = next(iter(sv), None)
@@ -151,6 +161,30 @@ def _variables(root: ET.Element) -> tuple[ScalarVariable, ...]:
             items=enums.get(typed.get("declaredType", "")) if typed is not None and typed.tag == "Enumeration" else None,
         ))  # fmt: skip
     return tuple(out)
+
+
+def _int(el: ET.Element, key: str) -> int | None:
+    try:
+        return None if el.get(key) is None else int(el.get(key, ""))
+    except ValueError:
+        raise FmuError(f"xml: variable {el.get('name')!r}: {key} {el.get(key)!r} is not an integer") from None
+
+
+def _variable3(el: ET.Element, index: int, enums: dict[str, tuple[tuple[str, int], ...]]) -> ScalarVariable:
+    """One FMI 3.0 variable (its element name is its type; ``<Dimension>`` children make it an array)."""
+    vr = _int(el, "valueReference")
+    if vr is None:
+        raise FmuError(f"xml: variable {el.get('name')!r} has no integer valueReference")
+    start = el.get("start")
+    if el.tag == "String" and el.find("Start") is not None:
+        start = " ".join(s.get("value", "") for s in el.findall("Start"))
+    return ScalarVariable(
+        name=el.get("name", ""), value_reference=vr, causality=el.get("causality", "local"),
+        variability=el.get("variability", "continuous" if el.tag in ("Float32", "Float64") else "discrete"),
+        type=el.tag, description=el.get("description", ""), start=start, unit=el.get("unit"), index=index,
+        items=enums.get(el.get("declaredType", "")) if el.tag == "Enumeration" else None,
+        dimensions=tuple((_int(d, "start"), _int(d, "valueReference")) for d in el.findall("Dimension")),
+    )  # fmt: skip
 
 
 def read(fmu: str | Path | bytes) -> ModelDescription:
@@ -169,8 +203,9 @@ def read(fmu: str | Path | bytes) -> ModelDescription:
         for key in ("startTime", "stopTime", "stepSize", "tolerance"):
             if de.get(key) is not None:
                 exp[key] = float(de.get(key))  # type: ignore[arg-type]
+    version = root.get("fmiVersion", "")
     return ModelDescription(
-        model_name=root.get("modelName", ""), guid=root.get("guid", ""),
+        model_name=root.get("modelName", ""), guid=root.get("instantiationToken" if version.startswith("3.") else "guid", ""),
         model_identifier=None if cs is None else cs.get("modelIdentifier"), variables=_variables(root),
-        default_experiment=exp,
+        default_experiment=exp, fmi_version=version,
     )  # fmt: skip

@@ -11,14 +11,16 @@ libcosim closes, with one step of delay.
 
 Every exchanged variable is resolved by name from the model descriptions
 (:data:`riapc.fmi.interfaces.CONNECTIONS` and :data:`TRACE_SOURCES`) into value-reference arrays
-built once; the hot path then calls the raw ctypes functions on them.  FMU instances are created
-once per :class:`CoSimulation` and re-used through ``fmi2Reset`` (fmpy fails after ~1000
-instantiations in one process, FMPy issues 110 / 608).
+built once (:mod:`riapc.fmi.buffers`); the hot path then calls the raw ctypes functions on them,
+bound by each instance to its FMI version (FMI 2.0: ``fmi2GetReal`` of one reference per scalar;
+FMI 3.0: ``fmi3GetFloat64`` of one reference per array with ``nValues`` the elements;
+:mod:`riapc.fmi.calls3`).  FMU instances are created once per :class:`CoSimulation` and re-used
+through ``fmi2Reset`` / ``fmi3Reset`` (fmpy fails after ~1000 instantiations in one process, FMPy
+issues 110 / 608).
 """
 
 from __future__ import annotations
 
-import ctypes
 import sys
 import time
 from pathlib import Path
@@ -27,13 +29,13 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from riapc.errors import CosimParameterError, FmuError
-from riapc.fmi.calls import CosimError, FmiCallError, FmuInstance
+from riapc.fmi.buffers import BooleanBuffer, RealBuffer
+from riapc.fmi.calls import CosimError, FmiCallError
+from riapc.fmi.calls3 import open_instance
 from riapc.fmi.interfaces import CONNECTIONS
 from riapc.sim.simulate import DivergenceError, Trace
 
 __all__ = ["CoSimulation", "TRACE_SOURCES"]
-
-_fmi2True = 1
 
 #: Trace field -> (FMU, variable base name) recorded each step (the plant's true state, not what sensors read).
 TRACE_SOURCES = {
@@ -49,35 +51,8 @@ MEASURED = ("q", "qd")
 REFERENCE_INPUTS = {"q_ref": "q", "qd_ref": "qd", "qdd_ref": "qdd"}
 
 
-class _Buffer:
-    """Real variables of one FMU, read or written with one raw call; a view per base name.
-
-    ``bases`` are resolved by name (:meth:`FmuInstance.names`); the values are laid out in that
-    order, so a buffer whose first bases are the sources of some connections can be handed, as is,
-    to the ``fmi2SetReal`` of a buffer holding the destinations in the same order.
-    """
-
-    def __init__(self, inst: FmuInstance, bases: Sequence[str]) -> None:
-        names: list[str] = []
-        self.slices: dict[str, slice] = {}
-        for b in bases:
-            ns = inst.names(b)
-            self.slices[b] = slice(len(names), len(names) + len(ns))
-            names += ns
-        self.names = names
-        self.vr, self.val, self.arr = inst.real_buffer(names)
-        self.n = len(names)
-
-    def view(self, base: str) -> np.ndarray:
-        return self.arr[self.slices[base]]
-
-
-def _bool_ref(inst: FmuInstance, name: str) -> tuple[Any, Any]:
-    return (ctypes.c_uint * 1)(inst.variables[name].value_reference), (ctypes.c_int * 1)()
-
-
 class CoSimulation:
-    """The closed loop RIAPCController.fmu + PUMA560Plant.fmu under a fixed-step master (fmpy).
+    """The closed loop RIAPCController.fmu + PUMA560Plant.fmu under a fixed-step master (fmpy; FMI 2.0 or 3.0 FMUs).
 
     Instantiates each FMU once; :meth:`run` (or :meth:`start` + :meth:`advance`) may be called
     any number of times (``fmi2Reset`` between runs).
@@ -107,9 +82,9 @@ class CoSimulation:
         self.h = float(h)
         self.order = order
         sub = (lambda s: None) if unzip_dir is None else (lambda s: Path(unzip_dir) / s)
-        self.controller = FmuInstance(controller_fmu, "controller", sub("controller"))
+        self.controller = open_instance(controller_fmu, "controller", sub("controller"))
         try:
-            self.plant = FmuInstance(plant_fmu, "plant", sub("plant"))
+            self.plant = open_instance(plant_fmu, "plant", sub("plant"))
         except BaseException:
             self.controller.close()
             raise
@@ -121,20 +96,21 @@ class CoSimulation:
                  (("plant", "controller"), ("controller", "plant"))}  # fmt: skip
         for (fr, to), pairs in wires.items():
             for a, b in pairs:
-                if len(fmus[fr].names(a)) != len(fmus[to].names(b)):
-                    raise CosimParameterError(f"{fr}.{a} has {len(fmus[fr].names(a))} elements, {to}.{b} {len(fmus[to].names(b))}")
+                na, nb = fmus[fr].layout(a)[1], fmus[to].layout(b)[1]
+                if na != nb:
+                    raise CosimParameterError(f"{fr}.{a} has {na} elements, {to}.{b} {nb}")
         real = {el: [b for f, (el2, b) in TRACE_SOURCES.items() if el2 == el and f not in _BOOLEAN_FIELDS] for el in fmus}
         p_src = [a for a, _ in wires[("plant", "controller")]]
         c_src = [a for a, _ in wires[("controller", "plant")]]
         p_rest = [b for b in real["plant"] + list(MEASURED) if b not in p_src]
-        self._p_out = _Buffer(p, p_src + list(dict.fromkeys(p_rest)))
-        self._c_out = _Buffer(c, c_src + [b for b in real["controller"] if b not in c_src])
-        self._c_in = _Buffer(c, [b for _, b in wires[("plant", "controller")]])
-        self._p_in = _Buffer(p, [b for _, b in wires[("controller", "plant")]])
-        self._c_ref = _Buffer(c, list(REFERENCE_INPUTS))
-        self._c_b = _bool_ref(c, TRACE_SOURCES["feasible"][1])
-        self._p_b = _bool_ref(p, TRACE_SOURCES["saturated"][1])
-        self.n_joints = len(p.names(TRACE_SOURCES["q"][1]))
+        self._p_out = RealBuffer(p, p_src + list(dict.fromkeys(p_rest)))
+        self._c_out = RealBuffer(c, c_src + [b for b in real["controller"] if b not in c_src])
+        self._c_in = RealBuffer(c, [b for _, b in wires[("plant", "controller")]])
+        self._p_in = RealBuffer(p, [b for _, b in wires[("controller", "plant")]])
+        self._c_ref = RealBuffer(c, list(REFERENCE_INPUTS))
+        self._c_b = BooleanBuffer(c, TRACE_SOURCES["feasible"][1])
+        self._p_b = BooleanBuffer(p, TRACE_SOURCES["saturated"][1])
+        self.n_joints = p.layout(TRACE_SOURCES["q"][1])[1]
         self._started = False
         self._used = False
         self._external: Any = None
@@ -144,7 +120,7 @@ class CoSimulation:
 
     # ------------------------------------------------------------------ life cycle
     def reset(self) -> None:
-        """``fmi2Reset`` both instances (the next :meth:`start` initialises them again)."""
+        """``fmi2Reset`` / ``fmi3Reset`` both instances (the next :meth:`start` initialises them again)."""
         self.controller.reset()
         self.plant.reset()
         self._started = False
@@ -309,16 +285,16 @@ class CoSimulation:
         tr = Trace.allocate(steps, n, t0 + h * k0, h)
         tr.t[:] = t0 + h * (k0 + np.arange(steps))
         c, p = self.controller, self.plant
-        cc, pc = c.fmu.component, p.fmu.component
-        c_set, c_get, c_getb, c_step = c.raw("fmi2SetReal"), c.raw("fmi2GetReal"), c.raw("fmi2GetBoolean"), c.raw("fmi2DoStep")
-        p_set, p_get, p_getb, p_step = p.raw("fmi2SetReal"), p.raw("fmi2GetReal"), p.raw("fmi2GetBoolean"), p.raw("fmi2DoStep")
         chk_c, chk_p = c._check, p._check
-        P, C, c_in, p_in = self._p_out, self._c_out, self._c_in, self._p_in
-        p_vr, p_val, n_p = P.vr, P.val, P.n
-        c_vr, c_val, n_c = C.vr, C.val, C.n
-        c_in_vr, n_c_in, p_in_vr, n_p_in = c_in.vr, c_in.n, p_in.vr, p_in.n
-        c_bvr, c_bval = self._c_b
-        p_bvr, p_bval = self._p_b
+        P, C = self._p_out, self._c_out
+        # the raw calls bound to their arrays (FMI 2.0 or 3.0: riapc.fmi.buffers); names for the errors
+        p_get, c_get, c_getb, p_getb = P.getter(), C.getter(), self._c_b.get, self._p_b.get
+        c_set = self._c_in.setter(P.val)  # the plant buffer starts with the sources
+        p_set = self._p_in.setter(C.val)  # the controller buffer starts with tau
+        c_step, p_step = c.stepper(), p.stepper()
+        c_bval, p_bval = self._c_b.val, self._p_b.val
+        GET_C, SET_C, GETB_C, STEP_C = (c.HOT[k] for k in ("get_real", "set_real", "get_boolean", "do_step"))
+        GET_P, SET_P, GETB_P, STEP_P = (p.HOT[k] for k in ("get_real", "set_real", "get_boolean", "do_step"))
         views = {f: (P if el == "plant" else C).view(b) for f, (el, b) in TRACE_SOURCES.items() if f not in _BOOLEAN_FIELDS}
         v_q, v_qd, v_ee, v_tau_applied = views["q"], views["qd"], views["ee_pos"], views["tau_applied"]
         v_tau, v_alpha, v_rho = views["tau"], views["alpha"], views["rho"]
@@ -327,7 +303,7 @@ class CoSimulation:
         rec = self._record_ref
         if ext is not None:
             R = self._c_ref
-            ref_vr, ref_val, n_ref = R.vr, R.val, R.n
+            ref_set = R.setter()
             ref_views = [(R.view(b), getattr(ext, attr)) for b, attr in REFERENCE_INPUTS.items()]
         if rec is not None:
             idx = np.array([rec.index(t) for t in tr.t])
@@ -346,9 +322,9 @@ class CoSimulation:
         wall = perf()
         k = 0
         try:
-            chk_p("fmi2GetReal", p_get(pc, p_vr, n_p, p_val))
+            chk_p(GET_P, p_get())
             if jacobi:
-                chk_c("fmi2GetReal", c_get(cc, c_vr, n_c, c_val))
+                chk_c(GET_C, c_get())
             for k in range(steps):
                 t = tr.t[k]
                 tr.q[k] = v_q  # the true state (the controller gets what the sensors read)
@@ -358,27 +334,27 @@ class CoSimulation:
                     i = ext.index(t)
                     for view, series in ref_views:
                         view[:] = series[i]
-                    chk_c("fmi2SetReal", c_set(cc, ref_vr, n_ref, ref_val))
-                chk_c("fmi2SetReal", c_set(cc, c_in_vr, n_c_in, p_val))  # the plant buffer starts with the sources
+                    chk_c(SET_C, ref_set())
+                chk_c(SET_C, c_set())  # q, qd from the plant
                 if jacobi:  # the plant gets the controller's output of the previous step
-                    chk_p("fmi2SetReal", p_set(pc, p_in_vr, n_p_in, c_val))
+                    chk_p(SET_P, p_set())
                 tic = perf()
-                status = c_step(cc, t, h, _fmi2True)
+                status = c_step(t, h)
                 tr.compute_s[k] = perf() - tic
-                chk_c("fmi2DoStep", status)
-                chk_c("fmi2GetReal", c_get(cc, c_vr, n_c, c_val))
-                chk_c("fmi2GetBoolean", c_getb(cc, c_bvr, 1, c_bval))
+                chk_c(STEP_C, status)
+                chk_c(GET_C, c_get())
+                chk_c(GETB_C, c_getb())
                 if not jacobi:
-                    chk_p("fmi2SetReal", p_set(pc, p_in_vr, n_p_in, c_val))  # the controller buffer starts with tau
-                chk_p("fmi2DoStep", p_step(pc, t, h, _fmi2True))
-                chk_p("fmi2GetReal", p_get(pc, p_vr, n_p, p_val))
-                chk_p("fmi2GetBoolean", p_getb(pc, p_bvr, 1, p_bval))
+                    chk_p(SET_P, p_set())  # tau from the controller
+                chk_p(STEP_P, p_step(t, h))
+                chk_p(GET_P, p_get())
+                chk_p(GETB_P, p_getb())
                 tr.tau[k] = v_tau
                 tr.alpha[k] = v_alpha[0]
                 tr.rho[k] = v_rho[0]
-                tr.feasible[k] = c_bval[0] != 0
+                tr.feasible[k] = bool(c_bval[0])
                 tr.tau_applied[k] = v_tau_applied
-                tr.saturated[k] = p_bval[0] != 0
+                tr.saturated[k] = bool(p_bval[0])
                 if not (np.abs(m_q).max() < q_abs_max and np.isfinite(m_q).all() and np.isfinite(m_qd).all()):
                     self._k = k0 + k + 1
                     self.t = t0 + h * self._k
