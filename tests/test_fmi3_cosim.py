@@ -24,16 +24,6 @@ from riapc.fmi.master import CoSimulation
 pytestmark = pytest.mark.fmu
 
 
-@pytest.fixture(scope="module")
-def native3(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    """(RIAPCController.fmu, PUMA560Plant.fmu), FMI 3.0, packaged from the installed binaries."""
-    try:
-        native_build.binaries_dir()
-    except FmuBuildError as exc:
-        pytest.skip(f"native FMU binaries not built ({exc})")
-    return native_build.build_all(tmp_path_factory.mktemp("dist3"), fmi_version=3)
-
-
 @pytest.mark.parametrize("controller", ["lq_robust", "iapc", "riapc"])
 def test_nominal_scenario_fmi3_pair_equals_fmi2_pair(native: tuple[Path, Path], native3: tuple[Path, Path],
                                                      controller: str) -> None:  # fmt: skip
