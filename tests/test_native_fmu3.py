@@ -110,8 +110,15 @@ STATES = ("Instantiated", "Configuration Mode", "Initialization Mode", "Step Mod
 I, C, N, S, T = STATES
 
 
+#: Where this FMU accepts fewer states than FMI 3.0: the states a refusal names and why (fmi3_api.cpp).
+NO_RECONF = "this FMU offers no Reconfiguration Mode (from Step Mode): it has no tunable structural parameter (n_joints is fixed)"
+SET_WHY = "in Configuration Mode only for a structural parameter: here n_joints, set with fmi3SetUInt64"
+FEWER = {"fmi3EnterConfigurationMode": ((I, S), NO_RECONF), "fmi3SetFloat64": ((I, N, S), SET_WHY),
+         "fmi3SetBoolean": ((I, N, S), SET_WHY)}  # fmt: skip
+
+
 def _calls(inst: Instance3) -> dict[str, tuple[tuple[str, ...], object]]:
-    """Each life-cycle / value call, the states FMI 3.0 allows it in, and how to make it."""
+    """Each life-cycle / value call, the states this FMU accepts it in (FMI 3.0's unless in FEWER), and how to make it."""
     q = inst.fmu.vars["tau" if inst.fmu.model == "RIAPCController" else "q"]
     vr = (VR * 1)(q.vr)
     buf = (ctypes.c_double * q.size)()
@@ -123,6 +130,9 @@ def _calls(inst: Instance3) -> dict[str, tuple[tuple[str, ...], object]]:
         "fmi3EnterConfigurationMode": ((I,), lambda: inst.raw("fmi3EnterConfigurationMode")),
         "fmi3ExitConfigurationMode": ((C,), lambda: inst.raw("fmi3ExitConfigurationMode")),
         "fmi3GetFloat64": ((I, N, S, T), lambda: inst.raw("fmi3GetFloat64", vr, ctypes.c_size_t(1), buf, ctypes.c_size_t(q.size))),
+        "fmi3SetFloat64": ((I, C, N, S), lambda: inst.raw("fmi3SetFloat64", vr, ctypes.c_size_t(1), buf, ctypes.c_size_t(q.size))),
+        "fmi3SetBoolean": ((I, C, N, S), lambda: inst.set_raw("Boolean", [], [])),
+        "fmi3SetUInt64": ((I, C, N, S), lambda: inst.set_raw("UInt64", [], [])),
         "fmi3DoStep": ((S,), lambda: inst.raw("fmi3DoStep", ctypes.c_double(0.0), ctypes.c_double(H), True, ctypes.byref(ev),
                                               ctypes.byref(term), ctypes.byref(early), ctypes.byref(last))),
     }  # fmt: skip
@@ -139,7 +149,14 @@ def test_every_call_outside_its_states_is_refused_and_changes_nothing(fmus, whic
         before = inst.serialize()
         assert call() == ERROR, (name, state)
         msg = inst.last()
-        assert f"{name}: not allowed in {state} (FMI 3.0 allows it in: {', '.join(allowed)}); nothing was changed" in msg, msg
+        shown, why = FEWER.get(name, (allowed, None))
+        if why is None:
+            expected = f"{name}: not allowed in {state} (FMI 3.0 allows it in: {', '.join(shown)}); nothing was changed"
+        elif state in shown:  # FMI 3.0 allows it here, this FMU does not offer it
+            expected = f"{name}: not allowed in {state}: {why}; nothing was changed"
+        else:
+            expected = f"{name}: not allowed in {state} (FMI 3.0 allows it in: {', '.join(shown)}; {why}); nothing was changed"
+        assert expected in msg, msg
         assert inst.serialize() == before, (name, state)
         refused += 1
     assert refused >= 4

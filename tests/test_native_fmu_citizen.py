@@ -137,6 +137,9 @@ def test_bad_inputs_are_discarded_by_name_and_the_instance_stays_usable(native: 
         p.set("tau", c.get("tau"))
         for h in (0.0, -1e-3, np.nan, 100.0):
             assert _step(p, 4.7, h) == DISCARD and ("communicationStepSize" in _last(p) or "h: step" in _last(p))
+        for h, why in ((np.inf, "= inf is not finite;"), (-np.inf, "= -inf is not finite;"), (np.nan, "= nan is not finite;"),
+                       (0.0, "= 0 must be > 0;"), (-1e-3, "= -0.001 must be > 0;")):  # fmt: skip
+            assert _step(p, 4.7, h) == DISCARD and f"communicationStepSize {why} step discarded" in _last(p), _last(p)
         assert _step(p, 4.7) == OK
         assert np.all(np.isfinite(p.get("q_true")))
 

@@ -46,12 +46,12 @@ Instance* instance_of(fmi3Instance c) {
 
 /// Find the instance, check the state (`mask`), run `f`; any C++ exception becomes fmi3Error.
 template <class F>
-fmi3Status guarded(fmi3Instance c, const char* call, unsigned mask, F&& f) {
+fmi3Status guarded(fmi3Instance c, const char* call, unsigned mask, F&& f, unsigned shown = 0, const char* why = nullptr) {
   Instance* in = instance_of(c);
   if (in == nullptr) return fmi3Error;  // NULL, freed or foreign instance: nothing to log to
   Slave& s = *in->slave;
   try {
-    const fmi3Status st = f3::allowed(s, call, mask);
+    const fmi3Status st = f3::allowed(s, call, mask, shown, why);
     if (st != fmi3OK) return st;
     return f(*in, s);
   } catch (const std::bad_alloc&) {
@@ -184,12 +184,15 @@ FMI3_Export fmi3Status fmi3Reset(fmi3Instance c) {
 }
 
 FMI3_Export fmi3Status fmi3EnterConfigurationMode(fmi3Instance c) {
-  // From Instantiated only: from Step Mode it would enter Reconfiguration Mode, which needs a tunable
-  // structural parameter (n_joints is fixed).
-  return guarded(c, "fmi3EnterConfigurationMode", I, [&](Instance&, Slave& s) {
-    s.set_configuration_mode(true);
-    return fmi3OK;
-  });
+  // From Instantiated only: FMI 3.0 also allows it in Step Mode, to enter Reconfiguration Mode, which
+  // exists only for a tunable structural parameter (n_joints is fixed).
+  return guarded(
+      c, "fmi3EnterConfigurationMode", I,
+      [&](Instance&, Slave& s) {
+        s.set_configuration_mode(true);
+        return fmi3OK;
+      },
+      I | S, "this FMU offers no Reconfiguration Mode (from Step Mode): it has no tunable structural parameter (n_joints is fixed)");
 }
 FMI3_Export fmi3Status fmi3ExitConfigurationMode(fmi3Instance c) {
   return guarded(c, "fmi3ExitConfigurationMode", C, [&](Instance&, Slave& s) {
@@ -201,21 +204,26 @@ FMI3_Export fmi3Status fmi3ExitConfigurationMode(fmi3Instance c) {
 // ------------------------------------------------------------------ get / set
 // Get: Instantiated (start values), Initialization Mode, Step Mode, Terminated; not in Configuration
 // Mode.  Set: Instantiated, Initialization Mode, Step Mode (which variables: Slave::check_set) and,
-// for the structural parameter only, Configuration Mode; not in Terminated.
-constexpr unsigned kGet = I | N | S | T, kSet = I | C | N | S;
+// for the structural parameter only, Configuration Mode; not in Terminated.  A refused set other
+// than fmi3SetUInt64 names Configuration Mode only with that restriction (kSetShown, kSetWhy).
+constexpr unsigned kGet = I | N | S | T, kSet = I | C | N | S, kSetShown = I | N | S;
+const char* const kSetWhy = "in Configuration Mode only for a structural parameter: here n_joints, set with fmi3SetUInt64";
 
 #define RIAPC_GET3(NAME, T3, FN)                                                                                         \
   FMI3_Export fmi3Status NAME(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, T3 values[], size_t nValues) { \
     return guarded(c, #NAME, kGet, [&](Instance& in, Slave&) { return f3::FN(in, vr, nvr, values, nValues); });      \
   }
-#define RIAPC_SET3(NAME, T3, FN)                                                                                               \
+#define RIAPC_SET3(NAME, T3, FN, SHOWN, WHY)                                                                                             \
   FMI3_Export fmi3Status NAME(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const T3 values[], size_t nValues) { \
-    return guarded(c, #NAME, kSet, [&](Instance& in, Slave&) { return f3::FN(in, vr, nvr, values, nValues); });            \
+    return guarded(                                                                                                          \
+        c, #NAME, kSet, [&](Instance& in, Slave&) { return f3::FN(in, vr, nvr, values, nValues); }, SHOWN, WHY);                   \
   }
-#define RIAPC_NONE3(NAME, T3, KIND, SET, MASK)                                                                            \
+#define RIAPC_NONE3(NAME, T3, KIND, SET, MASK, SHOWN, WHY)                                                                        \
   FMI3_Export fmi3Status NAME(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, T3 values[], size_t nValues) { \
     (void)values;                                                                                                       \
-    return guarded(c, #NAME, MASK, [&](Instance& in, Slave&) { return f3::no_such_type(in, f3::Kind::KIND, SET, vr, nvr, nValues); }); \
+    return guarded(                                                                                                     \
+        c, #NAME, MASK, [&](Instance& in, Slave&) { return f3::no_such_type(in, f3::Kind::KIND, SET, vr, nvr, nValues); }, \
+        SHOWN, WHY);                                                                                                    \
   }
 
 RIAPC_GET3(fmi3GetFloat64, fmi3Float64, get_float64)
@@ -224,25 +232,25 @@ RIAPC_GET3(fmi3GetInt64, fmi3Int64, get_int64)
 RIAPC_GET3(fmi3GetUInt64, fmi3UInt64, get_uint64)
 RIAPC_GET3(fmi3GetBoolean, fmi3Boolean, get_boolean)
 RIAPC_GET3(fmi3GetString, fmi3String, get_string)
-RIAPC_SET3(fmi3SetFloat64, fmi3Float64, set_float64)
-RIAPC_SET3(fmi3SetInt32, fmi3Int32, set_int32)
-RIAPC_SET3(fmi3SetInt64, fmi3Int64, set_int64)
-RIAPC_SET3(fmi3SetUInt64, fmi3UInt64, set_uint64)
-RIAPC_SET3(fmi3SetBoolean, fmi3Boolean, set_boolean)
-RIAPC_SET3(fmi3SetString, fmi3String, set_string)
+RIAPC_SET3(fmi3SetFloat64, fmi3Float64, set_float64, kSetShown, kSetWhy)
+RIAPC_SET3(fmi3SetInt32, fmi3Int32, set_int32, kSetShown, kSetWhy)
+RIAPC_SET3(fmi3SetInt64, fmi3Int64, set_int64, kSetShown, kSetWhy)
+RIAPC_SET3(fmi3SetUInt64, fmi3UInt64, set_uint64, 0, nullptr)
+RIAPC_SET3(fmi3SetBoolean, fmi3Boolean, set_boolean, kSetShown, kSetWhy)
+RIAPC_SET3(fmi3SetString, fmi3String, set_string, kSetShown, kSetWhy)
 // No variable of these types: fmi3OK for no value references, else fmi3Error naming the variable's type.
-RIAPC_NONE3(fmi3GetFloat32, fmi3Float32, Float32, false, kGet)
-RIAPC_NONE3(fmi3GetInt8, fmi3Int8, Int8, false, kGet)
-RIAPC_NONE3(fmi3GetUInt8, fmi3UInt8, UInt8, false, kGet)
-RIAPC_NONE3(fmi3GetInt16, fmi3Int16, Int16, false, kGet)
-RIAPC_NONE3(fmi3GetUInt16, fmi3UInt16, UInt16, false, kGet)
-RIAPC_NONE3(fmi3GetUInt32, fmi3UInt32, UInt32, false, kGet)
-RIAPC_NONE3(fmi3SetFloat32, const fmi3Float32, Float32, true, kSet)
-RIAPC_NONE3(fmi3SetInt8, const fmi3Int8, Int8, true, kSet)
-RIAPC_NONE3(fmi3SetUInt8, const fmi3UInt8, UInt8, true, kSet)
-RIAPC_NONE3(fmi3SetInt16, const fmi3Int16, Int16, true, kSet)
-RIAPC_NONE3(fmi3SetUInt16, const fmi3UInt16, UInt16, true, kSet)
-RIAPC_NONE3(fmi3SetUInt32, const fmi3UInt32, UInt32, true, kSet)
+RIAPC_NONE3(fmi3GetFloat32, fmi3Float32, Float32, false, kGet, 0, nullptr)
+RIAPC_NONE3(fmi3GetInt8, fmi3Int8, Int8, false, kGet, 0, nullptr)
+RIAPC_NONE3(fmi3GetUInt8, fmi3UInt8, UInt8, false, kGet, 0, nullptr)
+RIAPC_NONE3(fmi3GetInt16, fmi3Int16, Int16, false, kGet, 0, nullptr)
+RIAPC_NONE3(fmi3GetUInt16, fmi3UInt16, UInt16, false, kGet, 0, nullptr)
+RIAPC_NONE3(fmi3GetUInt32, fmi3UInt32, UInt32, false, kGet, 0, nullptr)
+RIAPC_NONE3(fmi3SetFloat32, const fmi3Float32, Float32, true, kSet, kSetShown, kSetWhy)
+RIAPC_NONE3(fmi3SetInt8, const fmi3Int8, Int8, true, kSet, kSetShown, kSetWhy)
+RIAPC_NONE3(fmi3SetUInt8, const fmi3UInt8, UInt8, true, kSet, kSetShown, kSetWhy)
+RIAPC_NONE3(fmi3SetInt16, const fmi3Int16, Int16, true, kSet, kSetShown, kSetWhy)
+RIAPC_NONE3(fmi3SetUInt16, const fmi3UInt16, UInt16, true, kSet, kSetShown, kSetWhy)
+RIAPC_NONE3(fmi3SetUInt32, const fmi3UInt32, UInt32, true, kSet, kSetShown, kSetWhy)
 #undef RIAPC_GET3
 #undef RIAPC_SET3
 #undef RIAPC_NONE3
@@ -254,8 +262,9 @@ FMI3_Export fmi3Status fmi3GetBinary(fmi3Instance c, const fmi3ValueReference vr
 }
 FMI3_Export fmi3Status fmi3SetBinary(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const size_t valueSizes[],
                                      const fmi3Binary values[], size_t nValues) {
-  return guarded(c, "fmi3SetBinary", kSet,
-                 [&](Instance& in, Slave&) { return f3::no_such_type(in, f3::Kind::Binary, true, vr, nvr, nValues); });
+  return guarded(
+      c, "fmi3SetBinary", kSet, [&](Instance& in, Slave&) { return f3::no_such_type(in, f3::Kind::Binary, true, vr, nvr, nValues); },
+      kSetShown, kSetWhy);
 }
 FMI3_Export fmi3Status fmi3GetClock(fmi3Instance c, const fmi3ValueReference[], size_t, fmi3Clock[]) {
   return refuse(c, "fmi3GetClock", kNoClocks);

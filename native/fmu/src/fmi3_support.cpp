@@ -159,14 +159,20 @@ void log_to(fmi3LogMessageCallback log, fmi3InstanceEnvironment env, const char*
   log(env, status, status == fmi3OK ? "logAll" : "logStatusError", text.c_str());
 }
 
-fmi3Status allowed(const Slave& s, const char* call, unsigned mask) {
+fmi3Status allowed(const Slave& s, const char* call, unsigned mask, unsigned shown, const char* why) {
   const Mode mode = s.mode();
   if (mask & static_cast<unsigned>(mode)) return fmi3OK;
-  std::string states;
-  for (Mode m : {Mode::instantiated, Mode::configuration, Mode::initialization, Mode::stepping, Mode::terminated})
-    if (mask & static_cast<unsigned>(m)) states += (states.empty() ? "" : ", ") + std::string(mode_name3(m));
-  std::string msg = std::string(call) + ": not allowed in " + mode_name3(mode) + " (FMI 3.0 allows it in: " +
-                    (states.empty() ? "none" : states) + "); nothing was changed";
+  if (shown == 0) shown = mask;
+  std::string msg = std::string(call) + ": not allowed in " + mode_name3(mode);
+  if (why != nullptr && (shown & static_cast<unsigned>(mode))) {
+    msg += std::string(": ") + why + "; nothing was changed";  // FMI 3.0 allows it here, this FMU does not offer it
+  } else {
+    std::string states;
+    for (Mode m : {Mode::instantiated, Mode::configuration, Mode::initialization, Mode::stepping, Mode::terminated})
+      if (shown & static_cast<unsigned>(m)) states += (states.empty() ? "" : ", ") + std::string(mode_name3(m));
+    msg += " (FMI 3.0 allows it in: " + (states.empty() ? std::string("none") : states) + (why ? std::string("; ") + why : "") +
+           "); nothing was changed";
+  }
   if (mode == Mode::initialization && !s.init_error().empty() && std::strcmp(call, "fmi3DoStep") == 0)
     msg += " (not initialised: " + s.init_error() + ")";
   return status3(s.fail(fmi2Error, msg));

@@ -44,8 +44,10 @@ void log_to(fmi3LogMessageCallback log, fmi3InstanceEnvironment env, const char*
 constexpr unsigned I = static_cast<unsigned>(Mode::instantiated), C = static_cast<unsigned>(Mode::configuration),
                    N = static_cast<unsigned>(Mode::initialization), S = static_cast<unsigned>(Mode::stepping),
                    T = static_cast<unsigned>(Mode::terminated), kAny = I | C | N | S | T;
-/// fmi3OK when the instance's state is in `mask`, else fmi3Error with a message naming the states.
-fmi3Status allowed(const Slave& s, const char* call, unsigned mask);
+/// fmi3OK when the instance's state is in `mask`, else fmi3Error with a message naming the states
+/// FMI 3.0 allows `call` in (`shown`; 0: `mask`) and, if given, `why` this FMU accepts fewer; a state
+/// that is shown but not in `mask` is refused with `why` alone (fmi3EnterConfigurationMode in Step Mode).
+fmi3Status allowed(const Slave& s, const char* call, unsigned mask, unsigned shown = 0, const char* why = nullptr);
 
 inline fmi3Status status3(fmi2Status st) { return static_cast<fmi3Status>(st); }  // the same values 0..4
 

@@ -114,7 +114,8 @@ class PlantSlave final : public Slave {
       if (at != std::string::npos) msg.replace(at, 13, "is not a finite torque");
       return msg;
     }
-    if (!(std::isfinite(h) && h > 0.0)) return "communicationStepSize = " + num(h) + " must be > 0; step discarded";
+    if (!std::isfinite(h)) return "communicationStepSize = " + num(h) + " is not finite; step discarded";
+    if (!(h > 0.0)) return "communicationStepSize = " + num(h) + " must be > 0; step discarded";
     saved_ = plant_->state;  // a refused step changes nothing (also one whose outputs fail check_outputs)
     plant_->state.t = t;     // the plant's time is the FMU time (self._plant.t = t)
     for (std::size_t i = 0; i < tau_.size(); ++i) u_[i] = real(tau_[i]);
