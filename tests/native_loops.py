@@ -41,15 +41,16 @@ def host_args(cp: dict, pp: dict) -> list[str]:
 
 
 def c_host(name: str, tmp_path: Path) -> Path:
-    """riapc/fmi/c_host/<name>.c compiled with -Werror: fmi2_host against fmpy's FMI 2.0 headers, fmi3_host
-    against the standard's FMI 3.0 headers of native/fmu/fmi3."""
+    """riapc/fmi/c_host/<name>.c + host_common.c compiled with -Werror: fmi2_host against fmpy's FMI 2.0
+    headers, fmi3_host against the standard's FMI 3.0 headers of native/fmu/fmi3."""
     import fmpy
 
     cc = shutil.which("cc") or shutil.which("gcc")
     assert cc is not None, "a C compiler is needed to build riapc/fmi/c_host"
     exe = tmp_path / name
     inc = Path(fmpy.__file__).parent / "c-code" if name == "fmi2_host" else ROOT / "native" / "fmu" / "fmi3"
-    subprocess.run([cc, "-std=c11", "-O2", "-Wall", "-Werror", f"-I{inc}", str(ROOT / "riapc" / "fmi" / "c_host" / f"{name}.c"),
+    src = ROOT / "riapc" / "fmi" / "c_host"
+    subprocess.run([cc, "-std=c11", "-O2", "-Wall", "-Werror", f"-I{inc}", str(src / f"{name}.c"), str(src / "host_common.c"),
                     "-o", str(exe), "-ldl", "-lm"], check=True, capture_output=True, text=True)  # fmt: skip
     return exe
 

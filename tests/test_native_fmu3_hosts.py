@@ -104,7 +104,8 @@ def test_wine_fmi3_closed_loop_matches_linux(win64_bins: Path, tmp_path: Path) -
     exe = c_host("fmi3_host", tmp_path)
     win_exe = tmp_path / "fmi3_host.exe"
     subprocess.run([gcc, "-std=c11", "-O2", "-Wall", "-Werror", f"-I{ROOT / 'native' / 'fmu' / 'fmi3'}",
-                    str(ROOT / "riapc" / "fmi" / "c_host" / "fmi3_host.c"), "-o", str(win_exe), "-static"],
+                    str(ROOT / "riapc" / "fmi" / "c_host" / "fmi3_host.c"), str(ROOT / "riapc" / "fmi" / "c_host" / "host_common.c"),
+                    "-o", str(win_exe), "-static"],
                    check=True, capture_output=True, text=True)  # fmt: skip
     cp, pp = span_params("nominal", "riapc", 4.7)
     args = host_args(cp, pp)

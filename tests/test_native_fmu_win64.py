@@ -156,7 +156,7 @@ def test_wine_closed_loop_matches_linux(two_platform: tuple[Path, Path], tmp_pat
     cc = shutil.which("cc") or shutil.which("gcc")
     assert gcc is not None and cc is not None
     exe, win_exe = tmp_path / "fmi2_host", tmp_path / "fmi2_host.exe"
-    flags = ["-std=c11", "-O2", "-Wall", "-Werror", f"-I{inc}", str(HOST_C)]
+    flags = ["-std=c11", "-O2", "-Wall", "-Werror", f"-I{inc}", str(HOST_C), str(HOST_C.with_name("host_common.c"))]
     subprocess.run([cc, *flags, "-o", str(exe), "-ldl", "-lm"], check=True, capture_output=True, text=True)
     subprocess.run([gcc, *flags, "-o", str(win_exe), "-static"], check=True, capture_output=True, text=True)
     base = tmp_path / ODD

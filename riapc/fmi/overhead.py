@@ -26,6 +26,8 @@ __all__ = ["overhead_benchmark", "c_host_benchmark", "C_HOST_SOURCE"]
 
 #: The plain C FMI 2.0 master (dlopen + fmpy's FMI headers): no Python in its process.
 C_HOST_SOURCE = Path(__file__).resolve().parent / "c_host" / "fmi2_host.c"
+#: What the FMI 2.0 and FMI 3.0 C hosts share, compiled into each.
+C_HOST_COMMON = C_HOST_SOURCE.with_name("host_common.c")
 
 
 def overhead_benchmark(
@@ -122,7 +124,7 @@ def c_host_benchmark(controller_fmu: str | Path, plant_fmu: str | Path, seconds:
     with tempfile.TemporaryDirectory(prefix="riapc_chost_") as tmp:
         exe = Path(tmp) / "fmi2_host"
         inc = Path(fmpy.__file__).parent / "c-code"
-        build = subprocess.run([cc, "-std=c11", "-O2", f"-I{inc}", str(C_HOST_SOURCE), "-o", str(exe), "-ldl", "-lm"],
+        build = subprocess.run([cc, "-std=c11", "-O2", f"-I{inc}", str(C_HOST_SOURCE), str(C_HOST_COMMON), "-o", str(exe), "-ldl", "-lm"],
                                capture_output=True, text=True)
         if build.returncode != 0:
             return {"c_host_error": f"cc failed: {build.stderr.strip()[:300]}"}

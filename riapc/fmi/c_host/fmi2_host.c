@@ -18,23 +18,17 @@
  *   "steps N wall_s W sim_s S wall_per_sim X controller_us C plant_us P libpython no|yes"
  * (first run: wall time of the loop, mean time inside each FMU's fmi2DoStep per step).
  * Exit codes: 0 ok, 1 usage or setup error, 2 an FMI call failed, 3 reset not reproducible.
+ * What does not depend on the FMI version is host_common.c: cc ... fmi2_host.c host_common.c -ldl -lm.
  */
-#define _GNU_SOURCE
-#ifdef _WIN32
-#include <windows.h>
-#include <psapi.h>
-#else
-#include <dlfcn.h>
-#endif
 #include <ctype.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <time.h>
 
 #include "fmi2Functions.h"
+#include "host_common.h"
 
 #define MAXV 512
 
@@ -53,11 +47,7 @@ typedef struct {
   Var vars[MAXV];
   int nvars;
   char* xml; /* the model description (its TypeDefinitions name the enumeration items) */
-#ifdef _WIN32
-  HMODULE lib;
-#else
-  void* lib;
-#endif
+  host_lib lib;
   fmi2Component c;
   fmi2InstantiateTYPE* instantiate;
   fmi2FreeInstanceTYPE* free_instance;
@@ -85,56 +75,32 @@ static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status
   va_end(ap);
 }
 
-static char* slurp(const char* path) {
-  FILE* f = fopen(path, "rb");
-  if (!f) return NULL;
-  fseek(f, 0, SEEK_END);
-  long n = ftell(f);
-  fseek(f, 0, SEEK_SET);
-  char* buf = malloc((size_t)n + 1);
-  if (fread(buf, 1, (size_t)n, f) != (size_t)n) n = 0;
-  buf[n] = '\0';
-  fclose(f);
-  return buf;
-}
-
-/* The value of attribute `key` inside [p, end) into out; 0 when absent. */
-static int attr(const char* p, const char* end, const char* key, char* out, size_t size) {
-  char pat[64];
-  snprintf(pat, sizeof pat, " %s=\"", key);
-  const char* a = strstr(p, pat);
-  if (!a || a >= end) return 0;
-  a += strlen(pat);
-  const char* b = strchr(a, '"');
-  if (!b || (size_t)(b - a) >= size) return 0;
-  memcpy(out, a, (size_t)(b - a));
-  out[b - a] = '\0';
-  return 1;
-}
-
 static int read_description(Fmu* f) {
   char path[4200];
   snprintf(path, sizeof path, "%s/modelDescription.xml", f->dir);
-  char* xml = slurp(path);
+  char* xml = host_slurp(path);
   if (!xml) { fprintf(stderr, "%s: cannot read %s\n", f->label, path); return 0; }
   const char* end = xml + strlen(xml);
-  if (!attr(xml, end, "guid", f->guid, sizeof f->guid)) { fprintf(stderr, "%s: no guid\n", f->label); return 0; }
+  if (!host_attr(xml, end, "guid", f->guid, sizeof f->guid)) { fprintf(stderr, "%s: no guid\n", f->label); return 0; }
   const char* cs = strstr(xml, "<CoSimulation");
-  if (!cs || !attr(cs, end, "modelIdentifier", f->id, sizeof f->id)) { fprintf(stderr, "%s: no modelIdentifier\n", f->label); return 0; }
+  if (!cs || !host_attr(cs, end, "modelIdentifier", f->id, sizeof f->id)) {
+    fprintf(stderr, "%s: no modelIdentifier\n", f->label);
+    return 0;
+  }
   for (const char* p = strstr(xml, "<ScalarVariable"); p && f->nvars < MAXV; p = strstr(p + 1, "<ScalarVariable")) {
     const char* close = strstr(p, "</ScalarVariable>");
     const char* tag_end = strchr(p, '>');
     if (!close || !tag_end) break;
     Var* v = &f->vars[f->nvars];
     char vr[32];
-    if (!attr(p, tag_end, "name", v->name, sizeof v->name) || !attr(p, tag_end, "valueReference", vr, sizeof vr)) continue;
+    if (!host_attr(p, tag_end, "name", v->name, sizeof v->name) || !host_attr(p, tag_end, "valueReference", vr, sizeof vr)) continue;
     v->vr = (unsigned)strtoul(vr, NULL, 10);
     const char* t = tag_end + 1;
     while (*t && *t != '<') ++t;
     sscanf(t + 1, "%15[A-Za-z]", v->type);
     const char* typed_end = strchr(t, '>');
     v->declared[0] = '\0';
-    if (typed_end) attr(t, typed_end, "declaredType", v->declared, sizeof v->declared);
+    if (typed_end) host_attr(t, typed_end, "declaredType", v->declared, sizeof v->declared);
     f->nvars++;
   }
   f->xml = xml;
@@ -143,17 +109,9 @@ static int read_description(Fmu* f) {
 
 /* The value of item `item` of the enumeration type `type` (TypeDefinitions); 0 when there is none. */
 static int item_value(const Fmu* f, const char* type, const char* item, fmi2Integer* out) {
-  char key[256];
-  snprintf(key, sizeof key, "<SimpleType name=\"%.200s\"", type);
-  const char* st = strstr(f->xml, key);
-  const char* stop = st ? strstr(st, "</SimpleType>") : NULL;
-  if (!stop) return 0;
-  snprintf(key, sizeof key, "<Item name=\"%.200s\"", item);
-  const char* it = strstr(st, key);
-  const char* it_end = it ? strchr(it, '>') : NULL;
-  char value[32];
-  if (!it || it > stop || !it_end || !attr(it, it_end, "value", value, sizeof value)) return 0;
-  *out = (fmi2Integer)strtol(value, NULL, 10);
+  long long x = 0;
+  if (!host_item_value(f->xml, "SimpleType", type, item, &x)) return 0;
+  *out = (fmi2Integer)x;
   return 1;
 }
 
@@ -177,19 +135,9 @@ static int vector_vrs(const Fmu* f, const char* base, fmi2ValueReference* out) {
 
 #ifdef _WIN32
 #define PLATFORM "win64"
-#define SUFFIX ".dll"
-#define LOOKUP(lib, name) ((void*)GetProcAddress(lib, name))
 #else
 #define PLATFORM "linux64"
-#define SUFFIX ".so"
-#define LOOKUP(lib, name) dlsym(lib, name)
 #endif
-
-#define SYM(field, name)                                                          \
-  do {                                                                            \
-    *(void**)(&f->field) = LOOKUP(f->lib, name);                                  \
-    if (!f->field) { fprintf(stderr, "%s: %s missing\n", f->label, name); return 0; } \
-  } while (0)
 
 static fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
 
@@ -209,27 +157,22 @@ static void file_uri(const char* dir, char* out, size_t size) {
 static int load(Fmu* f) {
   if (!read_description(f)) return 0;
   char path[4400];
-  snprintf(path, sizeof path, "%s/binaries/" PLATFORM "/%s" SUFFIX, f->dir, f->id);
-#ifdef _WIN32
-  f->lib = LoadLibraryA(path);
-  if (!f->lib) { fprintf(stderr, "%s: LoadLibrary %s: error %lu\n", f->label, path, (unsigned long)GetLastError()); return 0; }
-#else
-  f->lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-  if (!f->lib) { fprintf(stderr, "%s: dlopen: %s\n", f->label, dlerror()); return 0; }
-#endif
-  SYM(instantiate, "fmi2Instantiate");
-  SYM(free_instance, "fmi2FreeInstance");
-  SYM(setup, "fmi2SetupExperiment");
-  SYM(enter_init, "fmi2EnterInitializationMode");
-  SYM(exit_init, "fmi2ExitInitializationMode");
-  SYM(terminate, "fmi2Terminate");
-  SYM(reset, "fmi2Reset");
-  SYM(get_real, "fmi2GetReal");
-  SYM(set_real, "fmi2SetReal");
-  SYM(set_integer, "fmi2SetInteger");
-  SYM(set_boolean, "fmi2SetBoolean");
-  SYM(set_string, "fmi2SetString");
-  SYM(do_step, "fmi2DoStep");
+  snprintf(path, sizeof path, "%s/binaries/" PLATFORM "/%s" HOST_SUFFIX, f->dir, f->id);
+  f->lib = host_open(f->label, path);
+  if (!f->lib) return 0;
+  HOST_SYM(f, instantiate, "fmi2Instantiate");
+  HOST_SYM(f, free_instance, "fmi2FreeInstance");
+  HOST_SYM(f, setup, "fmi2SetupExperiment");
+  HOST_SYM(f, enter_init, "fmi2EnterInitializationMode");
+  HOST_SYM(f, exit_init, "fmi2ExitInitializationMode");
+  HOST_SYM(f, terminate, "fmi2Terminate");
+  HOST_SYM(f, reset, "fmi2Reset");
+  HOST_SYM(f, get_real, "fmi2GetReal");
+  HOST_SYM(f, set_real, "fmi2SetReal");
+  HOST_SYM(f, set_integer, "fmi2SetInteger");
+  HOST_SYM(f, set_boolean, "fmi2SetBoolean");
+  HOST_SYM(f, set_string, "fmi2SetString");
+  HOST_SYM(f, do_step, "fmi2DoStep");
   char dir[4200], uri[13000];
   snprintf(dir, sizeof dir, "%s/resources", f->dir);
   file_uri(dir, uri, sizeof uri);
@@ -286,25 +229,11 @@ static int set_param(Fmu* f, const char* assignment) {
   return 1;
 }
 
-static double now(void) {
-#ifdef _WIN32
-  LARGE_INTEGER c, f;
-  QueryPerformanceCounter(&c);
-  QueryPerformanceFrequency(&f);
-  return (double)c.QuadPart / (double)f.QuadPart;
-#else
-  struct timespec ts;
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return ts.tv_sec + 1e-9 * ts.tv_nsec;
-#endif
-}
-
 typedef struct {
   fmi2ValueReference p_meas[2 * MAXV / 4], p_true[MAXV / 4], c_in[2 * MAXV / 4], c_tau[MAXV / 4], p_tau[MAXV / 4];
   int n;
 } Wiring;
 
-static double now(void);
 static double ctrl_s, plant_s; /* time inside the controller's / plant's fmi2DoStep, first run */
 
 /* One closed-loop run from t0 for `steps` steps; rows into out ((1 + 2n) per step). */
@@ -326,15 +255,15 @@ static int run(Fmu* c, Fmu* p, const Wiring* w, double t0, double h, long steps,
     CHECK(p->get_real(p->c, w->p_meas, (size_t)(2 * n), meas), "plant fmi2GetReal");
     CHECK(p->get_real(p->c, w->p_true, (size_t)n, qtrue), "plant fmi2GetReal");
     CHECK(c->set_real(c->c, w->c_in, (size_t)(2 * n), meas), "controller fmi2SetReal");
-    double t_a = now();
+    double t_a = host_now();
     CHECK(c->do_step(c->c, t, h, fmi2True), "controller fmi2DoStep");
-    double t_b = now();
+    double t_b = host_now();
     CHECK(c->get_real(c->c, w->c_tau, (size_t)n, tau), "controller fmi2GetReal");
     CHECK(p->set_real(p->c, w->p_tau, (size_t)n, tau), "plant fmi2SetReal");
-    double t_c = now();
+    double t_c = host_now();
     CHECK(p->do_step(p->c, t, h, fmi2True), "plant fmi2DoStep");
     ctrl_s += t_b - t_a;
-    plant_s += now() - t_c;
+    plant_s += host_now() - t_c;
     double* row = out + k * (1 + 2 * n);
     row[0] = t;
     memcpy(row + 1, qtrue, sizeof(double) * (size_t)n);
@@ -345,47 +274,13 @@ static int run(Fmu* c, Fmu* p, const Wiring* w, double t0, double h, long steps,
   return 1;
 }
 
-#ifdef _WIN32
-/* Any module of the process whose name holds "python" (python3.dll, python311.dll...). */
-static int libpython_mapped(void) {
-  HMODULE mods[1024];
-  DWORD bytes = 0;
-  if (!K32EnumProcessModules(GetCurrentProcess(), mods, sizeof mods, &bytes)) return 0;
-  for (DWORD i = 0; i < bytes / sizeof(HMODULE) && i < 1024; ++i) {
-    char name[MAX_PATH];
-    if (K32GetModuleBaseNameA(GetCurrentProcess(), mods[i], name, sizeof name)) {
-      for (char* c = name; *c; ++c) *c = (char)tolower((unsigned char)*c);
-      if (strstr(name, "python")) return 1;
-    }
-  }
-  return 0;
-}
-#else
-/* Line by line: /proc files report size 0 to fseek/ftell, so slurp() would read nothing. */
-static int libpython_mapped(void) {
-  FILE* f = fopen("/proc/self/maps", "r");
-  if (!f) return 0;
-  char line[4096];
-  int yes = 0;
-  while (!yes && fgets(line, sizeof line, f)) yes = strstr(line, "libpython") != NULL;
-  fclose(f);
-  return yes;
-}
-#endif
-
 int main(int argc, char** argv) {
-  if (argc < 7) {
-    fprintf(stderr, "usage: %s CONTROLLER_DIR PLANT_DIR T_START T_STOP H OUT_CSV [c:NAME=VALUE|p:NAME=VALUE ...]\n", argv[0]);
-    return 1;
-  }
-  for (int i = 7; i < argc; ++i)
-    if ((argv[i][0] != 'c' && argv[i][0] != 'p') || argv[i][1] != ':') { fprintf(stderr, "bad parameter %s\n", argv[i]); return 1; }
+  double t0, h;
+  long steps;
+  if (host_args(argc, argv, &t0, &h, &steps)) return 1;
   static Fmu c = {.label = "controller"}, p = {.label = "plant"};
   snprintf(c.dir, sizeof c.dir, "%s", argv[1]);
   snprintf(p.dir, sizeof p.dir, "%s", argv[2]);
-  const double t0 = strtod(argv[3], NULL), t1 = strtod(argv[4], NULL), h = strtod(argv[5], NULL);
-  const long steps = lround((t1 - t0) / h);
-  if (!(h > 0) || steps < 1) { fprintf(stderr, "bad times\n"); return 1; }
   if (!load(&c) || !load(&p)) return 1;
   Wiring w;
   int nq = vector_vrs(&p, "q", w.p_meas), nqd = vector_vrs(&p, "qd", w.p_meas + MAXV / 4);
@@ -400,34 +295,22 @@ int main(int argc, char** argv) {
   const int n = w.n, cols = 1 + 2 * n;
   double* out1 = malloc(sizeof(double) * (size_t)(steps * cols));
   double* out2 = malloc(sizeof(double) * (size_t)(steps * cols));
-  const double tic = now();
+  const double tic = host_now();
   if (!run(&c, &p, &w, t0, h, steps, argc, argv, out1)) return 2;
-  const double wall = now() - tic;
+  const double wall = host_now() - tic;
   const double ctrl_us = 1e6 * ctrl_s / steps, plant_us = 1e6 * plant_s / steps;
   if (c.reset(c.c) > fmi2Warning || p.reset(p.c) > fmi2Warning) { fprintf(stderr, "fmi2Reset failed\n"); return 2; }
   if (!run(&c, &p, &w, t0, h, steps, argc, argv, out2)) return 2;
   const int same = memcmp(out1, out2, sizeof(double) * (size_t)(steps * cols)) == 0;
-  FILE* csv = fopen(argv[6], "w");
-  if (!csv) { fprintf(stderr, "cannot write %s\n", argv[6]); return 1; }
-  for (long k = 0; k < steps; ++k) {
-    for (int j = 0; j < cols; ++j) fprintf(csv, j ? ",%.17g" : "%.17g", out1[k * cols + j]);
-    fputc('\n', csv);
-  }
-  fclose(csv);
-  const int py = libpython_mapped();
+  if (!host_write_csv(argv[6], out1, steps, (size_t)cols)) return 1;
+  const int py = host_libpython_mapped();
   c.free_instance(c.c);
   p.free_instance(p.c);
-#ifdef _WIN32
-  FreeLibrary(c.lib);
-  FreeLibrary(p.lib);
-#else
-  dlclose(c.lib);
-  dlclose(p.lib);
-#endif
+  host_close(c.lib);
+  host_close(p.lib);
   free(out1);
   free(out2);
-  printf("steps %ld wall_s %.6f sim_s %.6f wall_per_sim %.6g controller_us %.2f plant_us %.2f libpython %s\n", steps, wall,
-         steps * h, wall / (steps * h), ctrl_us, plant_us, py ? "yes" : "no");
+  host_report(steps, wall, h, ctrl_us, plant_us, py);
   if (!same) { fprintf(stderr, "the run after fmi2Reset differs from the first\n"); return 3; }
   return 0;
 }

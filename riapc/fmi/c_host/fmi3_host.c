@@ -16,22 +16,16 @@
  * between and compared to the bit;
  * every fmi3DoStep must return lastSuccessfulTime = t + h and no event, termination or early return.
  * Exit codes: 0 ok, 1 usage or setup error, 2 an FMI call failed, 3 reset not reproducible.
+ * What does not depend on the FMI version is host_common.c: cc ... fmi3_host.c host_common.c -ldl -lm.
  */
-#define _GNU_SOURCE
-#ifdef _WIN32
-#include <windows.h>
-#include <psapi.h>
-#else
-#include <dlfcn.h>
-#endif
 #include <ctype.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <time.h>
 
 #include "fmi3Functions.h"
+#include "host_common.h"
 
 #define MAXV 256
 #define MAXN 64
@@ -53,11 +47,7 @@ typedef struct {
   Var vars[MAXV];
   int nvars;
   char* xml;
-#ifdef _WIN32
-  HMODULE lib;
-#else
-  void* lib;
-#endif
+  host_lib lib;
   fmi3Instance c;
   fmi3InstantiateCoSimulationTYPE* instantiate;
   fmi3FreeInstanceTYPE* free_instance;
@@ -78,33 +68,6 @@ static void log_message(fmi3InstanceEnvironment env, fmi3Status status, fmi3Stri
   fprintf(stderr, "[%s %d %s] %s\n", env ? ((const Fmu*)env)->label : "?", (int)status, category ? category : "", message);
 }
 
-static char* slurp(const char* path) {
-  FILE* f = fopen(path, "rb");
-  if (!f) return NULL;
-  fseek(f, 0, SEEK_END);
-  long n = ftell(f);
-  fseek(f, 0, SEEK_SET);
-  char* buf = malloc((size_t)n + 1);
-  if (fread(buf, 1, (size_t)n, f) != (size_t)n) n = 0;
-  buf[n] = '\0';
-  fclose(f);
-  return buf;
-}
-
-/* The value of attribute `key` inside [p, end) into out; 0 when absent. */
-static int attr(const char* p, const char* end, const char* key, char* out, size_t size) {
-  char pat[64];
-  snprintf(pat, sizeof pat, " %s=\"", key);
-  const char* a = strstr(p, pat);
-  if (!a || a >= end) return 0;
-  a += strlen(pat);
-  const char* b = strchr(a, '"');
-  if (!b || (size_t)(b - a) >= size) return 0;
-  memcpy(out, a, (size_t)(b - a));
-  out[b - a] = '\0';
-  return 1;
-}
-
 static const Var* find(const Fmu* f, const char* name) {
   for (int i = 0; i < f->nvars; ++i)
     if (strcmp(f->vars[i].name, name) == 0) return &f->vars[i];
@@ -122,16 +85,19 @@ static const char* const kTypes[] = {"Float64", "Int32", "Enumeration", "Boolean
 static int read_description(Fmu* f) {
   char path[4200];
   snprintf(path, sizeof path, "%s/modelDescription.xml", f->dir);
-  char* xml = slurp(path);
+  char* xml = host_slurp(path);
   if (!xml) { fprintf(stderr, "%s: cannot read %s\n", f->label, path); return 0; }
   const char* end = xml + strlen(xml);
   const char* root = strstr(xml, "<fmiModelDescription");
-  if (!root || !attr(root, end, "instantiationToken", f->token, sizeof f->token)) {
+  if (!root || !host_attr(root, end, "instantiationToken", f->token, sizeof f->token)) {
     fprintf(stderr, "%s: no instantiationToken (not an FMI 3.0 FMU?)\n", f->label);
     return 0;
   }
   const char* cs = strstr(xml, "<CoSimulation");
-  if (!cs || !attr(cs, end, "modelIdentifier", f->id, sizeof f->id)) { fprintf(stderr, "%s: no modelIdentifier\n", f->label); return 0; }
+  if (!cs || !host_attr(cs, end, "modelIdentifier", f->id, sizeof f->id)) {
+    fprintf(stderr, "%s: no modelIdentifier\n", f->label);
+    return 0;
+  }
   const char* mv = strstr(xml, "<ModelVariables>");
   const char* mv_end = mv ? strstr(mv, "</ModelVariables>") : NULL;
   if (!mv_end) { fprintf(stderr, "%s: no ModelVariables\n", f->label); return 0; }
@@ -145,11 +111,13 @@ static int read_description(Fmu* f) {
     const char* tag_end = strchr(p, '>');
     Var* v = &f->vars[f->nvars];
     char vr[32];
-    if (!tag_end || !attr(p, tag_end, "name", v->name, sizeof v->name) || !attr(p, tag_end, "valueReference", vr, sizeof vr)) continue;
+    if (!tag_end || !host_attr(p, tag_end, "name", v->name, sizeof v->name) ||
+        !host_attr(p, tag_end, "valueReference", vr, sizeof vr))
+      continue;
     v->vr = (fmi3ValueReference)strtoul(vr, NULL, 10);
     snprintf(v->type, sizeof v->type, "%s", tag);
     v->declared[0] = '\0';
-    attr(p, tag_end, "declaredType", v->declared, sizeof v->declared);
+    host_attr(p, tag_end, "declaredType", v->declared, sizeof v->declared);
     v->size = 1;
     v->dim_vr = -1;
     if (tag_end[-1] != '/') { /* children until </Type>: the dimensions (by value reference: sized below) */
@@ -159,8 +127,8 @@ static int read_description(Fmu* f) {
       for (const char* d = strstr(tag_end, "<Dimension"); d && stop && d < stop; d = strstr(d + 1, "<Dimension")) {
         const char* d_end = strchr(d, '>');
         char x[32];
-        if (attr(d, d_end, "start", x, sizeof x)) v->size *= strtoul(x, NULL, 10);
-        else if (attr(d, d_end, "valueReference", x, sizeof x) && v->dim_vr < 0) v->dim_vr = strtol(x, NULL, 10);
+        if (host_attr(d, d_end, "start", x, sizeof x)) v->size *= strtoul(x, NULL, 10);
+        else if (host_attr(d, d_end, "valueReference", x, sizeof x) && v->dim_vr < 0) v->dim_vr = strtol(x, NULL, 10);
         else { fprintf(stderr, "%s: %s: more than one dimension by value reference\n", f->label, v->name); return 0; }
       }
     }
@@ -177,7 +145,7 @@ static int read_description(Fmu* f) {
       snprintf(name, sizeof name, " name=\"%s\"", sp->name);
       at = strstr(mv, name);
     }
-    if (!at || !attr(at, strchr(at, '>'), "start", start, sizeof start)) {
+    if (!at || !host_attr(at, strchr(at, '>'), "start", start, sizeof start)) {
       fprintf(stderr, "%s: %s: the size of its dimension is unknown\n", f->label, v->name);
       return 0;
     }
@@ -189,64 +157,39 @@ static int read_description(Fmu* f) {
 
 /* The value of item `item` of the enumeration type `type` (TypeDefinitions); 0 when there is none. */
 static int item_value(const Fmu* f, const char* type, const char* item, fmi3Int64* out) {
-  char key[256];
-  snprintf(key, sizeof key, "<EnumerationType name=\"%.200s\"", type);
-  const char* st = strstr(f->xml, key);
-  const char* stop = st ? strstr(st, "</EnumerationType>") : NULL;
-  if (!stop) return 0;
-  snprintf(key, sizeof key, "<Item name=\"%.200s\"", item);
-  const char* it = strstr(st, key);
-  const char* it_end = it ? strchr(it, '>') : NULL;
-  char value[32];
-  if (!it || it > stop || !it_end || !attr(it, it_end, "value", value, sizeof value)) return 0;
-  *out = (fmi3Int64)strtoll(value, NULL, 10);
+  long long x = 0;
+  if (!host_item_value(f->xml, "EnumerationType", type, item, &x)) return 0;
+  *out = (fmi3Int64)x;
   return 1;
 }
 
 #ifdef _WIN32
 #define PLATFORM "x86_64-windows"
-#define SUFFIX ".dll"
-#define SEP "\\"
-#define LOOKUP(lib, name) ((void*)GetProcAddress(lib, name))
 #else
 #define PLATFORM "x86_64-linux"
-#define SUFFIX ".so"
-#define SEP "/"
-#define LOOKUP(lib, name) dlsym(lib, name)
 #endif
-
-#define SYM(field, name)                                                          \
-  do {                                                                            \
-    *(void**)(&f->field) = LOOKUP(f->lib, name);                                  \
-    if (!f->field) { fprintf(stderr, "%s: %s missing\n", f->label, name); return 0; } \
-  } while (0)
 
 static int load(Fmu* f) {
   if (!read_description(f)) return 0;
   char path[4400];
-  snprintf(path, sizeof path, "%s/binaries/" PLATFORM "/%s" SUFFIX, f->dir, f->id);
-#ifdef _WIN32
-  f->lib = LoadLibraryA(path);
-  if (!f->lib) { fprintf(stderr, "%s: LoadLibrary %s: error %lu\n", f->label, path, (unsigned long)GetLastError()); return 0; }
-#else
-  f->lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-  if (!f->lib) { fprintf(stderr, "%s: dlopen: %s\n", f->label, dlerror()); return 0; }
-#endif
-  SYM(instantiate, "fmi3InstantiateCoSimulation");
-  SYM(free_instance, "fmi3FreeInstance");
-  SYM(enter_init, "fmi3EnterInitializationMode");
-  SYM(exit_init, "fmi3ExitInitializationMode");
-  SYM(terminate, "fmi3Terminate");
-  SYM(reset, "fmi3Reset");
-  SYM(get_float64, "fmi3GetFloat64");
-  SYM(set_float64, "fmi3SetFloat64");
-  SYM(set_int32, "fmi3SetInt32");
-  SYM(set_int64, "fmi3SetInt64");
-  SYM(set_boolean, "fmi3SetBoolean");
-  SYM(set_string, "fmi3SetString");
-  SYM(do_step, "fmi3DoStep");
+  snprintf(path, sizeof path, "%s/binaries/" PLATFORM "/%s" HOST_SUFFIX, f->dir, f->id);
+  f->lib = host_open(f->label, path);
+  if (!f->lib) return 0;
+  HOST_SYM(f, instantiate, "fmi3InstantiateCoSimulation");
+  HOST_SYM(f, free_instance, "fmi3FreeInstance");
+  HOST_SYM(f, enter_init, "fmi3EnterInitializationMode");
+  HOST_SYM(f, exit_init, "fmi3ExitInitializationMode");
+  HOST_SYM(f, terminate, "fmi3Terminate");
+  HOST_SYM(f, reset, "fmi3Reset");
+  HOST_SYM(f, get_float64, "fmi3GetFloat64");
+  HOST_SYM(f, set_float64, "fmi3SetFloat64");
+  HOST_SYM(f, set_int32, "fmi3SetInt32");
+  HOST_SYM(f, set_int64, "fmi3SetInt64");
+  HOST_SYM(f, set_boolean, "fmi3SetBoolean");
+  HOST_SYM(f, set_string, "fmi3SetString");
+  HOST_SYM(f, do_step, "fmi3DoStep");
   char resources[4200];
-  snprintf(resources, sizeof resources, "%s" SEP "resources" SEP, f->dir); /* a path with the trailing separator */
+  snprintf(resources, sizeof resources, "%s" HOST_SEP "resources" HOST_SEP, f->dir); /* a path with the trailing separator */
   f->c = f->instantiate(f->label, f->token, resources, fmi3False, fmi3False, fmi3False, fmi3False, NULL, 0, f, log_message, NULL);
   if (!f->c) { fprintf(stderr, "%s: fmi3InstantiateCoSimulation failed\n", f->label); return 0; }
   return 1;
@@ -299,19 +242,6 @@ static int set_param(Fmu* f, const char* assignment) {
   return 1;
 }
 
-static double now(void) {
-#ifdef _WIN32
-  LARGE_INTEGER c, f;
-  QueryPerformanceCounter(&c);
-  QueryPerformanceFrequency(&f);
-  return (double)c.QuadPart / (double)f.QuadPart;
-#else
-  struct timespec ts;
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return ts.tv_sec + 1e-9 * ts.tv_nsec;
-#endif
-}
-
 typedef struct {
   fmi3ValueReference p_meas[2], p_true, c_in[2], c_tau, p_tau; /* (q, qd) of the plant / the controller */
   size_t n;
@@ -348,15 +278,15 @@ static int run(Fmu* c, Fmu* p, const Wiring* w, double t0, double h, long steps,
     CHECK(p->get_float64(p->c, w->p_meas, 2, meas, 2 * n), "plant fmi3GetFloat64");  /* q and qd: two arrays */
     CHECK(p->get_float64(p->c, &w->p_true, 1, qtrue, n), "plant fmi3GetFloat64");
     CHECK(c->set_float64(c->c, w->c_in, 2, meas, 2 * n), "controller fmi3SetFloat64");
-    double t_a = now();
+    double t_a = host_now();
     if (!step(c, t, h, "controller fmi3DoStep")) return 0;
-    double t_b = now();
+    double t_b = host_now();
     CHECK(c->get_float64(c->c, &w->c_tau, 1, tau, n), "controller fmi3GetFloat64");
     CHECK(p->set_float64(p->c, &w->p_tau, 1, tau, n), "plant fmi3SetFloat64");
-    double t_c = now();
+    double t_c = host_now();
     if (!step(p, t, h, "plant fmi3DoStep")) return 0;
     ctrl_s += t_b - t_a;
-    plant_s += now() - t_c;
+    plant_s += host_now() - t_c;
     double* row = out + k * (long)(1 + 2 * n);
     row[0] = t;
     memcpy(row + 1, qtrue, sizeof(double) * n);
@@ -378,47 +308,13 @@ static int array_vr(const Fmu* f, const char* name, size_t n, fmi3ValueReference
   return 1;
 }
 
-#ifdef _WIN32
-/* Any module of the process whose name holds "python" (python3.dll, python311.dll...). */
-static int libpython_mapped(void) {
-  HMODULE mods[1024];
-  DWORD bytes = 0;
-  if (!K32EnumProcessModules(GetCurrentProcess(), mods, sizeof mods, &bytes)) return 0;
-  for (DWORD i = 0; i < bytes / sizeof(HMODULE) && i < 1024; ++i) {
-    char name[MAX_PATH];
-    if (K32GetModuleBaseNameA(GetCurrentProcess(), mods[i], name, sizeof name)) {
-      for (char* c = name; *c; ++c) *c = (char)tolower((unsigned char)*c);
-      if (strstr(name, "python")) return 1;
-    }
-  }
-  return 0;
-}
-#else
-/* Line by line: /proc files report size 0 to fseek/ftell. */
-static int libpython_mapped(void) {
-  FILE* f = fopen("/proc/self/maps", "r");
-  if (!f) return 0;
-  char line[4096];
-  int yes = 0;
-  while (!yes && fgets(line, sizeof line, f)) yes = strstr(line, "libpython") != NULL;
-  fclose(f);
-  return yes;
-}
-#endif
-
 int main(int argc, char** argv) {
-  if (argc < 7) {
-    fprintf(stderr, "usage: %s CONTROLLER_DIR PLANT_DIR T_START T_STOP H OUT_CSV [c:NAME=VALUE|p:NAME=VALUE ...]\n", argv[0]);
-    return 1;
-  }
-  for (int i = 7; i < argc; ++i)
-    if ((argv[i][0] != 'c' && argv[i][0] != 'p') || argv[i][1] != ':') { fprintf(stderr, "bad parameter %s\n", argv[i]); return 1; }
+  double t0, h;
+  long steps;
+  if (host_args(argc, argv, &t0, &h, &steps)) return 1;
   static Fmu c = {.label = "controller"}, p = {.label = "plant"};
   snprintf(c.dir, sizeof c.dir, "%s", argv[1]);
   snprintf(p.dir, sizeof p.dir, "%s", argv[2]);
-  const double t0 = strtod(argv[3], NULL), t1 = strtod(argv[4], NULL), h = strtod(argv[5], NULL);
-  const long steps = lround((t1 - t0) / h);
-  if (!(h > 0) || steps < 1) { fprintf(stderr, "bad times\n"); return 1; }
   if (!load(&c) || !load(&p)) return 1;
   Wiring w;
   const Var* q = find(&p, "q");
@@ -431,34 +327,22 @@ int main(int argc, char** argv) {
   const size_t cols = 1 + 2 * w.n;
   double* out1 = malloc(sizeof(double) * (size_t)steps * cols);
   double* out2 = malloc(sizeof(double) * (size_t)steps * cols);
-  const double tic = now();
+  const double tic = host_now();
   if (!run(&c, &p, &w, t0, h, steps, argc, argv, out1)) return 2;
-  const double wall = now() - tic;
+  const double wall = host_now() - tic;
   const double ctrl_us = 1e6 * ctrl_s / steps, plant_us = 1e6 * plant_s / steps;
   if (c.reset(c.c) > fmi3Warning || p.reset(p.c) > fmi3Warning) { fprintf(stderr, "fmi3Reset failed\n"); return 2; }
   if (!run(&c, &p, &w, t0, h, steps, argc, argv, out2)) return 2;
   const int same = memcmp(out1, out2, sizeof(double) * (size_t)steps * cols) == 0;
-  FILE* csv = fopen(argv[6], "w");
-  if (!csv) { fprintf(stderr, "cannot write %s\n", argv[6]); return 1; }
-  for (long k = 0; k < steps; ++k) {
-    for (size_t j = 0; j < cols; ++j) fprintf(csv, j ? ",%.17g" : "%.17g", out1[(size_t)k * cols + j]);
-    fputc('\n', csv);
-  }
-  fclose(csv);
-  const int py = libpython_mapped();
+  if (!host_write_csv(argv[6], out1, steps, (size_t)cols)) return 1;
+  const int py = host_libpython_mapped();
   c.free_instance(c.c);
   p.free_instance(p.c);
-#ifdef _WIN32
-  FreeLibrary(c.lib);
-  FreeLibrary(p.lib);
-#else
-  dlclose(c.lib);
-  dlclose(p.lib);
-#endif
+  host_close(c.lib);
+  host_close(p.lib);
   free(out1);
   free(out2);
-  printf("steps %ld wall_s %.6f sim_s %.6f wall_per_sim %.6g controller_us %.2f plant_us %.2f libpython %s\n", steps, wall,
-         steps * h, wall / (steps * h), ctrl_us, plant_us, py ? "yes" : "no");
+  host_report(steps, wall, h, ctrl_us, plant_us, py);
   if (!same) { fprintf(stderr, "the run after fmi3Reset differs from the first\n"); return 3; }
   return 0;
 }

@@ -1,0 +1,155 @@
+/* The part of the C hosts that does not depend on the FMI version (host_common.h). */
+#define _GNU_SOURCE
+#include "host_common.h"
+
+#ifdef _WIN32
+#include <psapi.h>
+#else
+#include <dlfcn.h>
+#endif
+#include <ctype.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+host_lib host_open(const char* label, const char* path) {
+#ifdef _WIN32
+  host_lib lib = LoadLibraryA(path);
+  if (!lib) fprintf(stderr, "%s: LoadLibrary %s: error %lu\n", label, path, (unsigned long)GetLastError());
+#else
+  host_lib lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+  if (!lib) fprintf(stderr, "%s: dlopen: %s\n", label, dlerror());
+#endif
+  return lib;
+}
+
+void* host_symbol(host_lib lib, const char* name) {
+#ifdef _WIN32
+  return (void*)GetProcAddress(lib, name);
+#else
+  return dlsym(lib, name);
+#endif
+}
+
+void host_close(host_lib lib) {
+#ifdef _WIN32
+  FreeLibrary(lib);
+#else
+  dlclose(lib);
+#endif
+}
+
+char* host_slurp(const char* path) {
+  FILE* f = fopen(path, "rb");
+  if (!f) return NULL;
+  fseek(f, 0, SEEK_END);
+  long n = ftell(f);
+  fseek(f, 0, SEEK_SET);
+  char* buf = malloc((size_t)n + 1);
+  if (fread(buf, 1, (size_t)n, f) != (size_t)n) n = 0;
+  buf[n] = '\0';
+  fclose(f);
+  return buf;
+}
+
+int host_attr(const char* p, const char* end, const char* key, char* out, size_t size) {
+  char pat[64];
+  snprintf(pat, sizeof pat, " %s=\"", key);
+  const char* a = strstr(p, pat);
+  if (!a || a >= end) return 0;
+  a += strlen(pat);
+  const char* b = strchr(a, '"');
+  if (!b || (size_t)(b - a) >= size) return 0;
+  memcpy(out, a, (size_t)(b - a));
+  out[b - a] = '\0';
+  return 1;
+}
+
+int host_item_value(const char* xml, const char* tag, const char* type, const char* item, long long* out) {
+  char key[256];
+  snprintf(key, sizeof key, "<%.30s name=\"%.200s\"", tag, type);
+  const char* st = strstr(xml, key);
+  snprintf(key, sizeof key, "</%.30s>", tag);
+  const char* stop = st ? strstr(st, key) : NULL;
+  if (!stop) return 0;
+  snprintf(key, sizeof key, "<Item name=\"%.200s\"", item);
+  const char* it = strstr(st, key);
+  const char* it_end = it ? strchr(it, '>') : NULL;
+  char value[32];
+  if (!it || it > stop || !it_end || !host_attr(it, it_end, "value", value, sizeof value)) return 0;
+  *out = strtoll(value, NULL, 10);
+  return 1;
+}
+
+int host_args(int argc, char** argv, double* t0, double* h, long* steps) {
+  if (argc < 7) {
+    fprintf(stderr, "usage: %s CONTROLLER_DIR PLANT_DIR T_START T_STOP H OUT_CSV [c:NAME=VALUE|p:NAME=VALUE ...]\n", argv[0]);
+    return 1;
+  }
+  for (int i = 7; i < argc; ++i)
+    if ((argv[i][0] != 'c' && argv[i][0] != 'p') || argv[i][1] != ':') { fprintf(stderr, "bad parameter %s\n", argv[i]); return 1; }
+  *t0 = strtod(argv[3], NULL);
+  *h = strtod(argv[5], NULL);
+  *steps = lround((strtod(argv[4], NULL) - *t0) / *h);
+  if (!(*h > 0) || *steps < 1) { fprintf(stderr, "bad times\n"); return 1; }
+  return 0;
+}
+
+int host_write_csv(const char* path, const double* rows, long steps, size_t cols) {
+  FILE* csv = fopen(path, "w");
+  if (!csv) { fprintf(stderr, "cannot write %s\n", path); return 0; }
+  for (long k = 0; k < steps; ++k) {
+    for (size_t j = 0; j < cols; ++j) fprintf(csv, j ? ",%.17g" : "%.17g", rows[(size_t)k * cols + j]);
+    fputc('\n', csv);
+  }
+  fclose(csv);
+  return 1;
+}
+
+#ifdef _WIN32
+/* Any module of the process whose name holds "python" (python3.dll, python311.dll...). */
+int host_libpython_mapped(void) {
+  HMODULE mods[1024];
+  DWORD bytes = 0;
+  if (!K32EnumProcessModules(GetCurrentProcess(), mods, sizeof mods, &bytes)) return 0;
+  for (DWORD i = 0; i < bytes / sizeof(HMODULE) && i < 1024; ++i) {
+    char name[MAX_PATH];
+    if (K32GetModuleBaseNameA(GetCurrentProcess(), mods[i], name, sizeof name)) {
+      for (char* c = name; *c; ++c) *c = (char)tolower((unsigned char)*c);
+      if (strstr(name, "python")) return 1;
+    }
+  }
+  return 0;
+}
+#else
+/* Line by line: /proc files report size 0 to fseek/ftell, so host_slurp() would read nothing. */
+int host_libpython_mapped(void) {
+  FILE* f = fopen("/proc/self/maps", "r");
+  if (!f) return 0;
+  char line[4096];
+  int yes = 0;
+  while (!yes && fgets(line, sizeof line, f)) yes = strstr(line, "libpython") != NULL;
+  fclose(f);
+  return yes;
+}
+#endif
+
+double host_now(void) {
+#ifdef _WIN32
+  LARGE_INTEGER c, f;
+  QueryPerformanceCounter(&c);
+  QueryPerformanceFrequency(&f);
+  return (double)c.QuadPart / (double)f.QuadPart;
+#else
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return ts.tv_sec + 1e-9 * ts.tv_nsec;
+#endif
+}
+
+void host_report(long steps, double wall, double h, double ctrl_us, double plant_us, int libpython) {
+  printf("steps %ld wall_s %.6f sim_s %.6f wall_per_sim %.6g controller_us %.2f plant_us %.2f libpython %s\n", steps, wall,
+         steps * h, wall / (steps * h), ctrl_us, plant_us, libpython ? "yes" : "no");
+}

@@ -1,0 +1,53 @@
+/* What the FMI 2.0 and FMI 3.0 C hosts (fmi2_host.c, fmi3_host.c) share: the library loader
+ * (dlopen / LoadLibrary), files, modelDescription attributes and enumeration items, the command
+ * line's times, the CSV, the libpython check, the clock and the report line.  No FMI type here:
+ * compiled into each host (cc ... fmiN_host.c host_common.c).
+ */
+#ifndef RIAPC_HOST_COMMON_H
+#define RIAPC_HOST_COMMON_H
+
+#ifdef _WIN32
+#include <windows.h>
+typedef HMODULE host_lib;
+#define HOST_SUFFIX ".dll"
+#define HOST_SEP "\\"
+#else
+typedef void* host_lib;
+#define HOST_SUFFIX ".so"
+#define HOST_SEP "/"
+#endif
+#include <stddef.h>
+
+/* The shared library at path (NULL with a message on stderr naming `label`); a symbol of it; close it. */
+host_lib host_open(const char* label, const char* path);
+void* host_symbol(host_lib lib, const char* name);
+void host_close(host_lib lib);
+
+/* f->field = the function `name` of f->lib; a missing one returns 0 from the caller, with a message. */
+#define HOST_SYM(f, field, name)                                                          \
+  do {                                                                                    \
+    *(void**)(&(f)->field) = host_symbol((f)->lib, name);                                 \
+    if (!(f)->field) { fprintf(stderr, "%s: %s missing\n", (f)->label, name); return 0; } \
+  } while (0)
+
+/* The whole file, NUL-terminated (malloc'ed), or NULL. */
+char* host_slurp(const char* path);
+/* The value of attribute `key` inside [p, end) into out; 0 when absent or longer than size - 1. */
+int host_attr(const char* p, const char* end, const char* key, char* out, size_t size);
+/* The value of item `item` of the enumeration `type`, declared by <TAG name="type"> ... </TAG> (FMI 2.0:
+ * SimpleType, FMI 3.0: EnumerationType) in xml; 0 when there is none. */
+int host_item_value(const char* xml, const char* tag, const char* type, const char* item, long long* out);
+
+/* argv: CONTROLLER_DIR PLANT_DIR T_START T_STOP H OUT_CSV [c:NAME=VALUE | p:NAME=VALUE ...]; 1 with a message
+ * when they are not (usage, a parameter without c:/p:, h <= 0 or no step), else 0 and t0, h, steps. */
+int host_args(int argc, char** argv, double* t0, double* h, long* steps);
+/* steps rows of cols values (%.17g, comma-separated) into path; 0 when it cannot be written. */
+int host_write_csv(const char* path, const double* rows, long steps, size_t cols);
+/* 1 when a libpython (Windows: any module named *python*) is mapped into this process. */
+int host_libpython_mapped(void);
+/* A monotonic clock, s. */
+double host_now(void);
+/* stdout: "steps N wall_s W sim_s S wall_per_sim X controller_us C plant_us P libpython no|yes". */
+void host_report(long steps, double wall, double h, double ctrl_us, double plant_us, int libpython);
+
+#endif
