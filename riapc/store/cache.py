@@ -33,7 +33,7 @@ import numpy as np
 
 from riapc.store.atomic import write_atomic
 
-__all__ = ["ENV_DIR", "ENV_OFF", "enabled", "cache_dir", "key", "environment", "path_of", "load", "store"]
+__all__ = ["ENV_DIR", "ENV_OFF", "enabled", "cache_dir", "key", "environment", "entry_dir", "path_of", "load", "store"]
 
 #: The folder of the cache (overrides the XDG default).
 ENV_DIR = "RIAPC_CACHE_DIR"
@@ -131,12 +131,19 @@ def environment() -> tuple[str, str, tuple[str, ...]]:
     return platform.machine(), np.__version__, archs
 
 
-def path_of(kind: str, key_: str) -> Path | None:
-    """The file of ``kind``/``key_`` in :func:`cache_dir` (None when the cache is off)."""
+def entry_dir(kind: str, key_: str) -> Path | None:
+    """``<cache_dir()>/<kind>/<key_>``: the name of an entry (:func:`path_of` adds ``.bin``; a folder
+    entry, such as a pair of FMUs, uses it as is); None when the cache is off."""
     if not _KIND.fullmatch(kind) or not _KEY.fullmatch(key_):
         raise ValueError(f"cache: bad kind {kind!r} or key {key_!r}")
     root = cache_dir()
-    return None if root is None else root / kind / f"{key_}.bin"
+    return None if root is None else root / kind / key_
+
+
+def path_of(kind: str, key_: str) -> Path | None:
+    """The file of ``kind``/``key_`` in :func:`cache_dir` (None when the cache is off)."""
+    entry = entry_dir(kind, key_)
+    return None if entry is None else entry.with_name(f"{key_}.bin")
 
 
 def _digest(head: Mapping[str, Any], payload: bytes | memoryview) -> str:

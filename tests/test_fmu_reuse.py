@@ -1,0 +1,160 @@
+"""FMUs built once and reused while their inputs are unchanged (riapc.experiments.fmu_reuse, docs/cache.md)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from pathlib import Path
+
+import pytest
+
+from riapc.experiments import fmu_reuse
+from riapc.store import cache
+
+NAMES = ("RIAPCController.fmu", "PUMA560Plant.fmu")
+
+
+@pytest.fixture
+def cache_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    d = tmp_path / "cache"
+    monkeypatch.setenv(cache.ENV_DIR, str(d))
+    monkeypatch.delenv(cache.ENV_OFF, raising=False)
+    return d
+
+
+@pytest.fixture
+def inputs(tmp_path: Path) -> tuple[Path, Path, Path]:
+    """A package folder, a scripts folder and a compiled file: what a build reads."""
+    pkg, src = tmp_path / "riapc", tmp_path / "fmu_src"
+    (pkg / "fmi").mkdir(parents=True)
+    (pkg / "fmi" / "interfaces.py").write_text("TABLE = 1\n")
+    (pkg / "__pycache__").mkdir()
+    (pkg / "__pycache__" / "x.pyc").write_bytes(b"\0")
+    (pkg / "_fmu_bin").mkdir()
+    (pkg / "_fmu_bin" / "big.so").write_bytes(b"\1")
+    src.mkdir()
+    (src / "riapc_controller.py").write_text("class RIAPCController: ...\n")
+    so = tmp_path / "_native.so"
+    so.write_bytes(b"\x7fELF")
+    return pkg, src, so
+
+
+class Builder:
+    """A stand-in for the two pythonfmu builds: writes the two files and counts its calls."""
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def __call__(self, folder: Path) -> tuple[Path, Path]:
+        self.calls += 1
+        out = []
+        for name in NAMES:
+            (folder / name).write_bytes(f"{name} build {self.calls}".encode())
+            out.append(folder / name)
+        return out[0], out[1]
+
+
+def key_of(inputs: tuple[Path, Path, Path], settings: tuple = ()) -> str:
+    pkg, src, so = inputs
+    key = fmu_reuse.inputs_key(pkg, src, [so], settings)
+    assert key is not None
+    return key
+
+
+def test_same_inputs_reuse_the_pair(cache_dir, inputs) -> None:
+    build = Builder()
+    a = fmu_reuse.reuse(key_of(inputs), NAMES, build)
+    b = fmu_reuse.reuse(key_of(inputs), NAMES, build)
+    assert build.calls == 1 and a == b and a is not None
+    assert a[0].parent.parent == cache_dir / fmu_reuse.KIND and (a[0].parent / fmu_reuse.STAMP).is_file()
+    assert not [p for p in a[0].parent.parent.iterdir() if p.name.startswith(".")]  # no temporary folder left
+
+
+def test_a_compiled_cache_file_does_not_count(inputs) -> None:
+    pkg, _, _ = inputs
+    before = key_of(inputs)
+    (pkg / "__pycache__" / "x.pyc").write_bytes(b"\1")  # derived from the sources
+    (pkg / "_fmu_bin" / "big.so").write_bytes(b"\2")  # left out of the pythonfmu FMUs
+    assert key_of(inputs) == before
+
+
+CHANGES = {
+    "interface table": lambda pkg, src, so: (pkg / "fmi" / "interfaces.py").write_text("TABLE = 2\n"),
+    "new package file": lambda pkg, src, so: (pkg / "fmi" / "new.py").write_text(""),
+    "script": lambda pkg, src, so: (src / "riapc_controller.py").write_text("class RIAPCController: pass\n"),
+    "compiled core": lambda pkg, src, so: so.write_bytes(b"\x7fELF2"),
+}
+
+
+@pytest.mark.parametrize("change", list(CHANGES), ids=list(CHANGES))
+def test_any_changed_input_rebuilds(cache_dir, inputs, change) -> None:
+    build = Builder()
+    first = fmu_reuse.reuse(key_of(inputs), NAMES, build)
+    CHANGES[change](*inputs)
+    second = fmu_reuse.reuse(key_of(inputs), NAMES, build)
+    assert build.calls == 2 and first != second
+    assert first is not None and second is not None and second[0].read_bytes() == b"RIAPCController.fmu build 2"
+
+
+def test_changed_settings_rebuild(cache_dir, inputs) -> None:
+    build = Builder()
+    fmu_reuse.reuse(key_of(inputs, ("enumerations", True)), NAMES, build)
+    fmu_reuse.reuse(key_of(inputs, ("enumerations", False)), NAMES, build)
+    assert build.calls == 2
+
+
+@pytest.mark.parametrize("damage", ["changed FMU", "missing FMU", "missing stamp", "foreign stamp"])
+def test_a_damaged_pair_is_built_again(cache_dir, inputs, damage) -> None:
+    build = Builder()
+    key = key_of(inputs)
+    c, p = fmu_reuse.reuse(key, NAMES, build)
+    folder = c.parent
+    if damage == "changed FMU":
+        p.write_bytes(p.read_bytes()[:-1])
+    elif damage == "missing FMU":
+        c.unlink()
+    elif damage == "missing stamp":
+        (folder / fmu_reuse.STAMP).unlink()
+    else:
+        other = fmu_reuse.reuse("f" * 64, NAMES, build)
+        shutil.copy(other[0].parent / fmu_reuse.STAMP, folder / fmu_reuse.STAMP)
+    calls = build.calls
+    again = fmu_reuse.reuse(key, NAMES, build)
+    assert build.calls == calls + 1 and again == (c, p) and _stamp_checks(key, again)
+
+
+def _stamp_checks(key: str, pair: tuple[Path, Path]) -> bool:
+    return fmu_reuse._stamp_ok(pair[0].parent, key, NAMES)
+
+
+def test_cache_off_or_unwritable_leaves_the_build_to_the_caller(tmp_path, inputs, monkeypatch) -> None:
+    build = Builder()
+    monkeypatch.setenv(cache.ENV_OFF, "1")
+    assert fmu_reuse.inputs_key(*inputs[:2], [inputs[2]]) is None and fmu_reuse.reuse(None, NAMES, build) is None
+    monkeypatch.delenv(cache.ENV_OFF)
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    monkeypatch.setenv(cache.ENV_DIR, str(blocker / "cache"))
+    assert fmu_reuse.reuse(key_of(inputs), NAMES, build) is None and build.calls == 0
+
+
+def test_a_failed_build_leaves_nothing(cache_dir, inputs) -> None:
+    def failing(folder: Path) -> tuple[Path, Path]:
+        (folder / NAMES[0]).write_bytes(b"half")
+        raise RuntimeError("pythonfmu failed")
+
+    with pytest.raises(RuntimeError, match="pythonfmu failed"):
+        fmu_reuse.reuse(key_of(inputs), NAMES, failing)
+    assert list((cache_dir / fmu_reuse.KIND).iterdir()) == []
+
+
+def test_old_unused_pairs_are_pruned(cache_dir, inputs) -> None:
+    build = Builder()
+    keys = [f"{i:x}" * 64 for i in range(fmu_reuse.KEEP + 2)]
+    pairs = [fmu_reuse.reuse(k[:64], NAMES, build) for k in keys]
+    old = time.time() - 2 * fmu_reuse.MAX_AGE_S
+    os.utime(pairs[0][0].parent, (old, old))  # unused for two days: pruned by the next build
+    fmu_reuse.reuse("e" * 64, NAMES, build)
+    left = {p.name for p in (cache_dir / fmu_reuse.KIND).iterdir()}
+    assert pairs[0][0].parent.name not in left and pairs[1][0].parent.name in left  # recent ones stay past KEEP
