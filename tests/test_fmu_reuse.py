@@ -158,3 +158,25 @@ def test_old_unused_pairs_are_pruned(cache_dir, inputs) -> None:
     fmu_reuse.reuse("e" * 64, NAMES, build)
     left = {p.name for p in (cache_dir / fmu_reuse.KIND).iterdir()}
     assert pairs[0][0].parent.name not in left and pairs[1][0].parent.name in left  # recent ones stay past KEEP
+
+
+@pytest.mark.fmu
+def test_ensure_fmus_builds_once_then_reuses(tmp_path, cache_dir, monkeypatch) -> None:
+    """Two runs from two empty folders: the second finds the first's pair by its inputs and builds nothing."""
+    from riapc.experiments import fmus
+    from riapc.fmi import fmubuild
+
+    nodist = tmp_path / "no-dist"
+    first = fmus.ensure_fmus(tmp_path / "run1", dist=nodist)
+    assert first[0].parent.parent == cache_dir / fmu_reuse.KIND and not (tmp_path / "run1").exists()
+    real_build = fmubuild.build
+
+    def no_build(*args, **kwargs):
+        raise AssertionError("built again")
+
+    monkeypatch.setattr(fmubuild, "build", no_build)
+    assert fmus.ensure_fmus(tmp_path / "run2", dist=nodist) == first
+    assert [fmus.fmu_kind(f) for f in first] == ["python", "python"]
+    monkeypatch.setattr(fmubuild, "build", real_build)
+    monkeypatch.setenv(cache.ENV_OFF, "1")  # off: built into <out>/fmu as before the cache
+    assert [f.parent for f in fmus.ensure_fmus(tmp_path / "run3", dist=nodist)] == [tmp_path / "run3" / "fmu"] * 2

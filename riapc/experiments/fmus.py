@@ -8,6 +8,7 @@ controller name to the parameters of RIAPCController.fmu and PUMA560Plant.fmu (`
 
 from __future__ import annotations
 
+import importlib.machinery
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -15,8 +16,9 @@ import numpy as np
 
 from riapc.control.settings import ControllerSettings
 from riapc.errors import FmuScenarioError, RiapcError, RunnerError
-from riapc.experiments import scenario as scen
+from riapc.experiments import fmu_reuse, scenario as scen
 from riapc.fmi import description, fmubuild, native_build, parameters
+from riapc.installed import compiled_path
 from riapc.model import robots, trajectory
 
 __all__ = ["FmuScenarioError", "FMU_KINDS", "CONTROLLER_FMU", "PLANT_FMU", "FMU_LAYERS", "fmu_variable_names", "fmu_parameters", "ensure_fmus",
@@ -26,7 +28,7 @@ __all__ = ["FmuScenarioError", "FMU_KINDS", "CONTROLLER_FMU", "PLANT_FMU", "FMU_
 CONTROLLER_FMU = "RIAPCController.fmu"
 PLANT_FMU = "PUMA560Plant.fmu"
 #: Subpackages of riapc that the FMUs run (the freshness rule of :func:`ensure_fmus`).
-FMU_LAYERS = ("control", "model", "sim", "fmi")
+FMU_LAYERS = ("store", "control", "model", "sim", "fmi")
 
 
 def fmu_variable_names(fmu: str | Path) -> dict[str, dict[str, str]]:
@@ -127,8 +129,10 @@ def ensure_fmus(out: str | Path, dist: str | Path = "dist", kind: str = "python"
 
     Uses ``dist/`` when both FMUs there are newer than ``fmu_src/*.py`` and the bundled layers
     they run (``riapc/{errors,__init__}.py`` and ``riapc/`` :data:`FMU_LAYERS`), else ``<out>/fmu``
-    under the same rule, else builds into ``<out>/fmu`` (:func:`riapc.fmi.fmubuild.build`;
-    ``dist/`` is never overwritten).
+    under the same rule, else the pair in the user cache built from the same inputs (a content
+    hash, :mod:`riapc.experiments.fmu_reuse`, docs/cache.md), built there once
+    (:func:`riapc.fmi.fmubuild.build`); with the cache off, builds into ``<out>/fmu``.  ``dist/`` is
+    never overwritten.
 
     Returns
     -------
@@ -150,11 +154,15 @@ def ensure_fmus(out: str | Path, dist: str | Path = "dist", kind: str = "python"
         c, p = folder / CONTROLLER_FMU, folder / PLANT_FMU
         if _fresh(c, sources) and _fresh(p, sources):
             return c, p
-    folder = Path(out) / "fmu"
     src = fmubuild.fmu_src_dir()
-    c = fmubuild.build(src / "riapc_controller.py", folder)
-    p = fmubuild.build(src / "puma560_plant.py", folder)
-    return c, p
+
+    def build(folder: Path) -> tuple[Path, Path]:
+        return fmubuild.build(src / "riapc_controller.py", folder), fmubuild.build(src / "puma560_plant.py", folder)
+
+    core = compiled_path(*(f"_native{suffix}" for suffix in importlib.machinery.EXTENSION_SUFFIXES))
+    key = fmu_reuse.inputs_key(Path(__file__).resolve().parents[1], src, [core] if core else [], ("pythonfmu", "fmi2"))
+    kept = fmu_reuse.reuse(key, (CONTROLLER_FMU, PLANT_FMU), build)
+    return kept if kept is not None else build(Path(out) / "fmu")
 
 
 def fmi_version_of(fmu: str | Path) -> int:
