@@ -20,6 +20,15 @@ def pytest_unconfigure(config: pytest.Config) -> None:
     shutil.rmtree(_CACHE, ignore_errors=True)
 
 
+@pytest.fixture
+def cache_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """A user cache of this test alone (empty, on): ``RIAPC_CACHE_DIR`` set for the test."""
+    d = tmp_path / "cache"
+    monkeypatch.setenv("RIAPC_CACHE_DIR", str(d))
+    monkeypatch.delenv("RIAPC_NO_CACHE", raising=False)
+    return d
+
+
 @pytest.fixture(scope="session")
 def plant_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """dist/PUMA560Plant.fmu built by riapc.fmi.fmubuild into a session temp folder."""

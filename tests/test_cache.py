@@ -14,14 +14,6 @@ from riapc.store import cache
 FIELDS = ("t", "q", "qd", "qdd", "tau", "waypoints")
 
 
-@pytest.fixture
-def cache_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    d = tmp_path / "cache"
-    monkeypatch.setenv(cache.ENV_DIR, str(d))
-    monkeypatch.delenv(cache.ENV_OFF, raising=False)
-    return d
-
-
 @pytest.fixture(scope="module")
 def puma() -> pin.Model:
     return robots.puma560()

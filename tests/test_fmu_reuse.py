@@ -16,14 +16,6 @@ NAMES = ("RIAPCController.fmu", "PUMA560Plant.fmu")
 
 
 @pytest.fixture
-def cache_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    d = tmp_path / "cache"
-    monkeypatch.setenv(cache.ENV_DIR, str(d))
-    monkeypatch.delenv(cache.ENV_OFF, raising=False)
-    return d
-
-
-@pytest.fixture
 def inputs(tmp_path: Path) -> tuple[Path, Path, Path]:
     """A package folder, a scripts folder and a compiled file: what a build reads."""
     pkg, src = tmp_path / "riapc", tmp_path / "fmu_src"
