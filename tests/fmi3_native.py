@@ -6,12 +6,14 @@ binary, so a test sees exactly what the C API answers (status, out-arguments, ev
 from __future__ import annotations
 
 import ctypes
+import re
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
 import numpy as np
+import pytest
 
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
 VR = ctypes.c_uint32
@@ -177,3 +179,43 @@ class Instance3:
         if self.ptr:
             self.fmu.lib.fmi3FreeInstance(self.ptr)
             self.ptr = ctypes.c_void_p()
+
+
+# ------------------------------------------------------------------ the test modules' fixtures
+#: FMI 2.0 words no message of an FMI 3.0 instance may contain (its functions, its state names).
+FMI2_WORDS = re.compile(r"fmi2|stepComplete|initializationMode|fmuResourceLocation|fmuGUID|FMUstate\b")
+
+
+@pytest.fixture(scope="module")
+def fmus(native3: tuple[Path, Path], tmp_path_factory: pytest.TempPathFactory) -> tuple[Fmu3, Fmu3]:
+    d = tmp_path_factory.mktemp("fmi3")
+    return Fmu3(native3[0], d / "c"), Fmu3(native3[1], d / "p")
+
+
+@pytest.fixture(autouse=True)
+def _fmi3_words_only(request: pytest.FixtureRequest):
+    """After every test: no message of an FMI 3.0 instance names an FMI 2.0 function or state."""
+    made: list[Instance3] = []
+    if "fmus" in request.fixturenames:
+        fmus = request.getfixturevalue("fmus")
+        originals = [f.instantiate for f in fmus]
+
+        def wrap(orig):
+            def inst(*a, **kw):
+                i = orig(*a, **kw)
+                if i is not None:
+                    made.append(i)
+                return i
+            return inst
+
+        for f, o in zip(fmus, originals):
+            f.instantiate = wrap(o)
+        yield
+        for f, o in zip(fmus, originals):
+            f.instantiate = o
+    else:
+        yield
+    for i in made:
+        bad = [m[2] for m in i.messages if FMI2_WORDS.search(m[2])]
+        assert not bad, bad[:3]
+        i.free()

@@ -27,10 +27,10 @@ import pytest
 from hypothesis import given, seed
 from hypothesis import strategies as st
 
-from fmi3_native import DISCARD, ERROR, OK, Fmu3, Instance3
+from fmi3_native import DISCARD, ERROR, FMI2_WORDS, OK, Fmu3, Instance3
 from riapc.fmi.calls import FmuInstance
 from test_fuzz_fmu import EXAMPLES, FUZZ_SETTINGS, MAX_CALLS, _mutate, floats, ints, texts
-from test_native_fmu3 import FMI2_WORDS, UNSUPPORTED
+from test_native_fmu3 import UNSUPPORTED
 
 pytestmark = [pytest.mark.fuzz, pytest.mark.fmu]
 H = 1e-3

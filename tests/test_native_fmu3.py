@@ -3,19 +3,18 @@ function of the standard's fmi3Functions.h; the FMI 3.0 Co-Simulation state mach
 value reference with nValues checked; `time` and the structural parameter `n_joints`; fmi3DoStep's
 out-arguments; the FMU state; the refusals (each fmi3Error / fmi3Discard with a message naming FMI
 3.0 functions and states only, the instance unchanged).  Called through ctypes (tests/fmi3_native.py).
+Instantiation and foreign instances: tests/test_native_fmu3_instances.py.
 """
 
 from __future__ import annotations
 
 import ctypes
-import re
-import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from fmi3_native import DISCARD, ERROR, OK, VR, Fmu3, Instance3, standard_functions
+from fmi3_native import DISCARD, ERROR, OK, VR, Fmu3, Instance3, _fmi3_words_only, fmus, standard_functions  # noqa: F401 (fixtures)
 from native_loops import dynamic_symbols
 from riapc.fmi.calls import FmuInstance
 
@@ -23,43 +22,6 @@ pytestmark = pytest.mark.fmu
 ROOT = Path(__file__).resolve().parent.parent
 HEADER = ROOT / "native" / "fmu" / "fmi3" / "fmi3Functions.h"
 H = 0.001
-#: FMI 2.0 words no message of an FMI 3.0 instance may contain (its functions, its state names).
-FMI2_WORDS = re.compile(r"fmi2|stepComplete|initializationMode|fmuResourceLocation|fmuGUID|FMUstate\b")
-
-
-@pytest.fixture(scope="module")
-def fmus(native3: tuple[Path, Path], tmp_path_factory: pytest.TempPathFactory) -> tuple[Fmu3, Fmu3]:
-    d = tmp_path_factory.mktemp("fmi3")
-    return Fmu3(native3[0], d / "c"), Fmu3(native3[1], d / "p")
-
-
-@pytest.fixture(autouse=True)
-def _fmi3_words_only(request: pytest.FixtureRequest):
-    """After every test: no message of an FMI 3.0 instance names an FMI 2.0 function or state."""
-    made: list[Instance3] = []
-    if "fmus" in request.fixturenames:
-        fmus = request.getfixturevalue("fmus")
-        originals = [f.instantiate for f in fmus]
-
-        def wrap(orig):
-            def inst(*a, **kw):
-                i = orig(*a, **kw)
-                if i is not None:
-                    made.append(i)
-                return i
-            return inst
-
-        for f, o in zip(fmus, originals):
-            f.instantiate = wrap(o)
-        yield
-        for f, o in zip(fmus, originals):
-            f.instantiate = o
-    else:
-        yield
-    for i in made:
-        bad = [m[2] for m in i.messages if FMI2_WORDS.search(m[2])]
-        assert not bad, bad[:3]
-        i.free()
 
 
 def _init(inst: Instance3, start: float = 0.0, **params) -> Instance3:
@@ -327,79 +289,6 @@ def test_state_refusals_truncated_garbage_other_fmu_and_fmi2_blobs(fmus, native:
     assert c.serialize() == blob
 
 
-# ------------------------------------------------------------------ instantiation, foreign instances
-def _fmi2_lib_instantiate(lib: ctypes.CDLL, resources_uri: str, guid: str):
-    from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
-
-    got: list[bytes] = []
-    logger = fmi2CallbackLoggerTYPE(lambda env, name, status, cat, msg: got.append(msg))
-    cb = fmi2CallbackFunctions(logger=logger)
-    lib.fmi2Instantiate.restype = ctypes.c_void_p
-    ptr = lib.fmi2Instantiate(b"two", 1, guid.encode(), resources_uri.encode(), ctypes.byref(cb), 0, 1)
-    return ptr, got, (logger, cb)
-
-
-def test_instantiate_refusals(fmus, native: tuple[Path, Path], tmp_path: Path) -> None:
-    c = fmus[0]
-    for kw, needle in (
-        ({"event_mode": True}, "eventModeUsed = true, but this FMU has no Event Mode (hasEventMode = false)"),
-        ({"required": [2]}, "nRequiredIntermediateVariables = 1, but no variable of this FMU has intermediateUpdate = true"),
-        ({"token": "{nope}"}, "instantiationToken '{nope}' is not this FMU's"),
-        ({"resources": ""}, "resourcePath is NULL or empty"),
-        ({"name": "  "}, "fmi3InstantiateCoSimulation: instanceName is empty"),
-    ):
-        assert c.instantiate(**kw) is None, kw
-        assert c.last_messages and needle in c.last_messages[-1][2], (kw, c.last_messages)
-    assert c.instantiate(early_return=True) is not None  # allowed: this FMU never returns early
-    # FMI 2.0 resources through fmi3InstantiateCoSimulation, FMI 3.0 ones through fmi2Instantiate: each names the other
-    d2 = tmp_path / "fmi2"
-    with zipfile.ZipFile(native[0]) as z:
-        z.extractall(d2)
-    guid2 = re.search(r'guid="([^"]+)"', (d2 / "modelDescription.xml").read_text()).group(1)
-    assert c.instantiate(resources=str(d2 / "resources") + "/", token=guid2) is None
-    assert "variables.txt is an FMI 2.0 FMU's (format 2): instantiate it with fmi2Instantiate, not fmi3InstantiateCoSimulation" \
-        in c.last_messages[-1][2]
-    ptr, got, _keep = _fmi2_lib_instantiate(c.lib, (c.dir / "resources").as_uri(), c.token)
-    assert ptr is None and b"is an FMI 3.0 FMU's (format 3): instantiate it with fmi3InstantiateCoSimulation" in got[-1], got
-    for fname, needle in (("fmi3InstantiateModelExchange", b"Co-Simulation only (no <ModelExchange>"),
-                          ("fmi3InstantiateScheduledExecution", b"Co-Simulation only (no <ScheduledExecution>")):
-        msgs: list[bytes] = []
-        from fmi3_native import LOGGER
-
-        cb = LOGGER(lambda env, st, cat, msg: msgs.append(msg))
-        f = getattr(c.lib, fname)
-        f.restype = ctypes.c_void_p
-        extra = [None, None, None] if "Scheduled" in fname else []
-        assert f(b"me", c.token.encode(), c.resources.encode(), False, False, None, cb, *extra) is None
-        assert needle in msgs[-1], msgs
-
-
-def test_foreign_freed_and_fmi2_instances_are_refused_without_a_crash(fmus, native: tuple[Path, Path], tmp_path: Path) -> None:
-    c, p = fmus
-    d2 = tmp_path / "fmi2"
-    with zipfile.ZipFile(native[0]) as z:
-        z.extractall(d2)
-    guid2 = re.search(r'guid="([^"]+)"', (d2 / "modelDescription.xml").read_text()).group(1)
-    ptr2, got, _keep = _fmi2_lib_instantiate(c.lib, (d2 / "resources").as_uri(), guid2)
-    assert ptr2, got  # an FMI 2.0 instance in the same binary as the FMI 3.0 ones
-    inst = c.instantiate("mine")
-    other = p.instantiate("plant")
-    b, d = ctypes.c_bool(), ctypes.c_double()
-    for bad in (ctypes.c_void_p(ptr2), other.ptr, ctypes.c_void_p(12345), None):
-        assert c.lib.fmi3DoStep(bad, ctypes.c_double(0.0), ctypes.c_double(H), True, ctypes.byref(b), ctypes.byref(b),
-                                ctypes.byref(b), ctypes.byref(d)) == ERROR  # fmt: skip
-        assert c.lib.fmi3EnterInitializationMode(bad, False, ctypes.c_double(0), ctypes.c_double(0), False, ctypes.c_double(0)) == ERROR
-        c.lib.fmi3FreeInstance(bad)  # ignored
-    assert c.lib.fmi2EnterInitializationMode(inst.ptr) == ERROR  # an FMI 3.0 instance through the FMI 2.0 API
-    c.lib.fmi2FreeInstance(inst.ptr)  # ignored: not an FMI 2.0 instance
-    assert inst.enter_init(0.0) == OK  # still alive and usable
-    c.lib.fmi2FreeInstance(ctypes.c_void_p(ptr2))
-    freed = c.instantiate("freed")
-    ptr = freed.ptr
-    freed.free()
-    assert c.lib.fmi3Reset(ptr) == ERROR
-
-
 UNSUPPORTED = {
     "fmi3EnterEventMode": "no Event Mode", "fmi3EnterStepMode": "no Event Mode", "fmi3UpdateDiscreteStates": "no Event Mode",
     "fmi3EvaluateDiscreteStates": "no Event Mode", "fmi3GetClock": "no clocks", "fmi3SetClock": "no clocks",
@@ -428,17 +317,3 @@ def test_unsupported_functions_answer_error_naming_themselves_and_why(fmus, stat
         assert inst.last().startswith(f"sm_{state}: {name}: not provided") and why in inst.last(), inst.last()
     assert inst.serialize() == before
     assert set(UNSUPPORTED) < standard_functions(HEADER)
-
-
-def test_host_text_is_clipped_in_messages(fmus) -> None:
-    """A 100 kB instance name, instantiationToken or resourcePath is echoed clipped to 200 bytes (issue 18)."""
-    c = fmus[0]
-    long = ({"token": "{" + "g" * 100_000 + "}"}, {"resources": "/" + "r" * 100_000 + "/"}, {"name": "n" * 100_000, "event_mode": True})
-    for kw in long:
-        assert c.instantiate(**kw) is None
-        msg = c.last_messages[-1][2]
-        assert "...[truncated, 100" in msg and len(msg) < 2000, msg[:300]
-    inst = c.instantiate("n" * 100_000)
-    assert inst.do_step(0.0, H)[0] == ERROR
-    assert inst.last().startswith("n" * 200 + "...[truncated, 100000 bytes]: fmi3DoStep: not allowed in Instantiated")
-    assert len(inst.last()) < 500

@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fmi3_native import OK, Instance3
+from fmi3_native import FMI2_WORDS, OK, Instance3, _fmi3_words_only, fmus  # noqa: F401 (fixtures)
 from native_loops import c_host, host_args, run_master, span_params
 from riapc.fmi.calls import FmuInstance
-from test_native_fmu3 import FMI2_WORDS, H, ROOT, _init, _fmi3_words_only, fmus  # noqa: F401 (fixtures)
+from test_native_fmu3 import H, ROOT, _init
 
 pytestmark = pytest.mark.fmu
 

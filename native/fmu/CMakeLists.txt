@@ -53,7 +53,7 @@ endif()
 # ---- the two FMU binaries: the FMI layer (compiled once, an object library) + each model's sources
 # fmi2_api.cpp and fmi3_api.cpp (+ fmi3_support.cpp): both APIs from the same binaries (docs/native_fmu.md, FMI 3.0).
 add_library(riapc_fmu_common OBJECT src/fmi2_api.cpp src/fmi3_api.cpp src/fmi3_support.cpp src/slave.cpp src/slave_checks.cpp src/slave_state.cpp
-  src/resources.cpp)
+  src/slave_values.cpp src/resources.cpp src/resources_data.cpp)
 target_include_directories(riapc_fmu_common PRIVATE fmi2 fmi3 src)
 target_link_libraries(riapc_fmu_common PRIVATE ${_fmu_core})
 set_target_properties(riapc_fmu_common PROPERTIES POSITION_INDEPENDENT_CODE ON CXX_VISIBILITY_PRESET hidden

@@ -64,7 +64,8 @@ riapc_no_exports(riapc_cross_core)
 set(_fmu_src ${_native}/fmu/src)
 # The FMI layer, compiled once for both binaries (fmi2_api.cpp, fmi3_api.cpp: the exported fmi2* and fmi3* functions).
 add_library(riapc_cross_common OBJECT ${_fmu_src}/fmi2_api.cpp ${_fmu_src}/fmi3_api.cpp ${_fmu_src}/fmi3_support.cpp
-  ${_fmu_src}/slave.cpp ${_fmu_src}/slave_checks.cpp ${_fmu_src}/slave_state.cpp ${_fmu_src}/resources.cpp)
+  ${_fmu_src}/slave.cpp ${_fmu_src}/slave_checks.cpp ${_fmu_src}/slave_state.cpp ${_fmu_src}/slave_values.cpp ${_fmu_src}/resources.cpp
+  ${_fmu_src}/resources_data.cpp)
 target_include_directories(riapc_cross_common PRIVATE ${_native}/fmu/fmi2 ${_native}/fmu/fmi3 ${_fmu_src})
 target_link_libraries(riapc_cross_common PRIVATE riapc_cross_core)
 target_compile_options(riapc_cross_common PRIVATE -O2 ${_opts})

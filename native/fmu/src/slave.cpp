@@ -91,19 +91,6 @@ std::string modes_of(unsigned mask) {
   return out.empty() ? "none" : out;
 }
 
-const char* type_name(Type t) {
-  switch (t) {
-    case Type::Real: return "Real";
-    case Type::Integer: return "Integer";
-    case Type::Boolean: return "Boolean";
-    case Type::String: return "String";
-  }
-  return "?";
-}
-
-// "a Real", "an Integer": the type with its article, for messages.
-std::string a_type(Type t) { return std::string(t == Type::Integer ? "an " : "a ") + type_name(t); }
-
 const char* const kCategories[] = {"logStatusWarning", "logStatusDiscard", "logStatusError", "logStatusFatal", "logAll"};
 
 }  // namespace
@@ -311,96 +298,6 @@ fmi2Status Slave::get_boolean_status(const fmi2StatusKind s, fmi2Boolean* value)
 }
 fmi2Status Slave::get_string_status(const fmi2StatusKind, fmi2String*) {
   return fail(fmi2Discard, "fmi2GetStringStatus: no string status is provided");
-}
-
-// ------------------------------------------------------------------ get / set
-const ScalarVar* Slave::lookup(fmi2ValueReference vr, Type want, const char* call, fmi2Status& st) const {
-  auto it = vars_->by_vr.find(vr);
-  if (it == vars_->by_vr.end()) {
-    st = fail(fmi2Error, std::string(call) + ": value reference " + std::to_string(vr) + " is not a variable of " + vars_->model);
-    return nullptr;
-  }
-  const ScalarVar* v = &vars_->vars[static_cast<std::size_t>(it->second)];
-  if (v->type != want) {
-    st = fail(fmi2Error, std::string(call) + ": value reference " + std::to_string(vr) + " (" + v->name + ") is " +
-                             a_type(v->type) + ", not " + a_type(want));
-    return nullptr;
-  }
-  return v;
-}
-
-fmi2Status Slave::check_set(const ScalarVar* v, const char* call) const {
-  if (v->causality == Causality::output)
-    return fail(fmi2Error, std::string(call) + ": " + v->name + " is an output; it cannot be set");
-  if (v->causality == Causality::parameter && (mode_ == Mode::stepping || mode_ == Mode::terminated))
-    return fail(fmi2Error, std::string(call) + ": parameter " + v->name + " is fixed: set it before " +
-                               fn(Call::ExitInitializationMode) + " (" + fn(Call::Reset) + " first to change it)");
-  if (mode_ == Mode::terminated) return fail(fmi2Error, std::string(call) + ": " + v->name + ": the instance is terminated");
-  return fmi2OK;
-}
-
-#define RIAPC_GET(NAME, ROW, FMITYPE, TYPE, EXPR)                                                 \
-  fmi2Status Slave::NAME(const fmi2ValueReference vr[], size_t n, FMITYPE value[], const char* call) { \
-    const char* CALL = call != nullptr ? call : fn(ROW);                                       \
-    if (n == 0) return fmi2OK;                                                                 \
-    if (vr == nullptr || value == nullptr) return fail(fmi2Error, std::string(CALL) + ": NULL array"); \
-    fmi2Status st = fmi2OK;                                                                    \
-    for (size_t k = 0; k < n; ++k) {                                                           \
-      const ScalarVar* v = lookup(vr[k], TYPE, CALL, st);                                      \
-      if (v == nullptr) return st;                                                             \
-      const auto slot = static_cast<std::size_t>(v->slot);                                     \
-      value[k] = EXPR;                                                                         \
-    }                                                                                          \
-    return fmi2OK;                                                                             \
-  }
-
-RIAPC_GET(get_real, Call::GetReal, fmi2Real, Type::Real, v_.r[slot])
-RIAPC_GET(get_integer, Call::GetInteger, fmi2Integer, Type::Integer, v_.i[slot])
-RIAPC_GET(get_boolean, Call::GetBoolean, fmi2Boolean, Type::Boolean, v_.b[slot] ? fmi2True : fmi2False)
-RIAPC_GET(get_string, Call::GetString, fmi2String, Type::String, v_.s[slot].c_str())
-#undef RIAPC_GET
-
-// All-or-nothing: every value reference is checked before any value is stored.
-#define RIAPC_SET(NAME, ROW, FMITYPE, TYPE, STORE)                                                \
-  fmi2Status Slave::NAME(const fmi2ValueReference vr[], size_t n, const FMITYPE value[], const char* call) { \
-    const char* CALL = call != nullptr ? call : fn(ROW);                                       \
-    if (n == 0) return fmi2OK;                                                                 \
-    if (vr == nullptr || value == nullptr) return fail(fmi2Error, std::string(CALL) + ": NULL array"); \
-    fmi2Status st = fmi2OK;                                                                    \
-    for (size_t k = 0; k < n; ++k) {                                                           \
-      const ScalarVar* v = lookup(vr[k], TYPE, CALL, st);                                      \
-      if (v == nullptr) return st;                                                             \
-      if ((st = check_set(v, CALL)) != fmi2OK) return st;                                      \
-    }                                                                                          \
-    for (size_t k = 0; k < n; ++k) {                                                           \
-      const ScalarVar* v = &vars_->vars[static_cast<std::size_t>(vars_->by_vr.at(vr[k]))];     \
-      const auto slot = static_cast<std::size_t>(v->slot);                                     \
-      STORE;                                                                                   \
-    }                                                                                          \
-    return fmi2OK;                                                                             \
-  }
-
-RIAPC_SET(set_real, Call::SetReal, fmi2Real, Type::Real, v_.r[slot] = value[k])
-RIAPC_SET(set_integer, Call::SetInteger, fmi2Integer, Type::Integer, v_.i[slot] = value[k])
-RIAPC_SET(set_boolean, Call::SetBoolean, fmi2Boolean, Type::Boolean, v_.b[slot] = value[k] != fmi2False ? 1 : 0)
-#undef RIAPC_SET
-
-fmi2Status Slave::set_string(const fmi2ValueReference vr[], size_t n, const fmi2String value[], const char* call) {
-  const std::string name = call != nullptr ? call : fn(Call::SetString);
-  if (n == 0) return fmi2OK;
-  if (vr == nullptr || value == nullptr) return fail(fmi2Error, name + ": NULL array");
-  fmi2Status st = fmi2OK;
-  for (size_t k = 0; k < n; ++k) {
-    const ScalarVar* v = lookup(vr[k], Type::String, name.c_str(), st);
-    if (v == nullptr) return st;
-    if ((st = check_set(v, name.c_str())) != fmi2OK) return st;
-    if (value[k] == nullptr) return fail(fmi2Error, name + ": " + v->name + ": NULL string");
-  }
-  for (size_t k = 0; k < n; ++k) {
-    const ScalarVar* v = &vars_->vars[static_cast<std::size_t>(vars_->by_vr.at(vr[k]))];
-    v_.s[static_cast<std::size_t>(v->slot)] = value[k];
-  }
-  return fmi2OK;
 }
 
 }  // namespace riapc_fmu
