@@ -119,9 +119,12 @@ def test_wine_fmi3_closed_loop_matches_linux(win64_bins: Path, tmp_path: Path) -
     assert "libpython no" in win.stdout, win.stdout
     a, b = (np.loadtxt(tmp_path / f, delimiter=",") for f in ("linux.csv", "wine.csv"))
     assert a.shape == b.shape == (600, 13) and np.array_equal(a[:, 0], b[:, 0])
-    # The same arithmetic from another compiler and libm (mingw's): ulp-level differences per step that the
-    # stable loop does not grow; 1e-9 rad as for the FMI 2.0 Wine loop (tests/test_native_fmu_win64.py).
+    # 1e-9 rad and 1e-7 N m are acceptance criteria, not derived: issue 21 item 4's bounds for the FMI 3.0 pair
+    # (issue 20 gave the FMI 2.0 Wine loop 1e-9 rad).  The builds differ only by compiler and libm (mingw's);
+    # measured here: 6.3e-18 rad and 1.9e-13 N m (`python -m pytest -s tests/test_native_fmu3_hosts.py -k wine`).
     assert np.abs(a[:, 1:7] - b[:, 1:7]).max() <= 1e-9
+    assert np.abs(a[:, 7:] - b[:, 7:]).max() <= 1e-7
+    print("max |dq|", np.abs(a[:, 1:7] - b[:, 1:7]).max(), "max |dtau|", np.abs(a[:, 7:] - b[:, 7:]).max())
 
 
 def test_fmpy_fmu3slave_resolves_every_function_and_runs(fmus) -> None:

@@ -178,9 +178,9 @@ def test_wine_closed_loop_matches_linux(two_platform: tuple[Path, Path], tmp_pat
     n = round((sc.t_stop - sc.t_start) / 0.001)
     assert a.shape == b.shape == (n, 13)
     assert np.array_equal(a[:, 0], b[:, 0])
-    # The same arithmetic compiled by another compiler and libm (mingw's, Pinocchio's templates inlined
-    # differently): ulp-level differences per step that the stable loop does not grow; 1e-9 rad as for
-    # the native vs pythonfmu loops (docs/native_fmu.md).
+    # 1e-9 rad is an acceptance criterion, not derived: issue 20's bound for the win64 pair under Wine against
+    # the linux64 pair.  The builds differ only by compiler and libm (mingw's, Pinocchio's templates inlined
+    # differently); measured over the 23 500 steps: 2.2e-16 rad and 2.0e-13 N m (printed below, `pytest -s`).
     assert np.abs(a[:, 1:7] - b[:, 1:7]).max() <= 1e-9
     print("linux", lin.stdout.strip(), "| wine", win.stdout.strip(), "| max |dq|", np.abs(a[:, 1:7] - b[:, 1:7]).max(),
           "max |dtau|", np.abs(a[:, 7:] - b[:, 7:]).max())  # fmt: skip
