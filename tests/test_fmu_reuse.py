@@ -160,15 +160,19 @@ def test_ensure_fmus_builds_once_then_reuses(tmp_path, cache_dir, monkeypatch) -
 
     nodist = tmp_path / "no-dist"
     first = fmus.ensure_fmus(tmp_path / "run1", dist=nodist)
-    assert first[0].parent.parent == cache_dir / fmu_reuse.KIND and not (tmp_path / "run1").exists()
+    assert [f.parent for f in first] == [tmp_path / "run1" / "fmu"] * 2  # a run's FMUs are in its <out>/fmu
+    (kept,) = (cache_dir / fmu_reuse.KIND).iterdir()
+    assert [(kept / f.name).read_bytes() for f in first] == [f.read_bytes() for f in first]
     real_build = fmubuild.build
 
     def no_build(*args, **kwargs):
         raise AssertionError("built again")
 
     monkeypatch.setattr(fmubuild, "build", no_build)
-    assert fmus.ensure_fmus(tmp_path / "run2", dist=nodist) == first
-    assert [fmus.fmu_kind(f) for f in first] == ["python", "python"]
+    second = fmus.ensure_fmus(tmp_path / "run2", dist=nodist)
+    assert [f.parent for f in second] == [tmp_path / "run2" / "fmu"] * 2
+    assert [f.read_bytes() for f in second] == [f.read_bytes() for f in first]
+    assert [fmus.fmu_kind(f) for f in second] == ["python", "python"]
     monkeypatch.setattr(fmubuild, "build", real_build)
     monkeypatch.setenv(cache.ENV_OFF, "1")  # off: built into <out>/fmu as before the cache
     assert [f.parent for f in fmus.ensure_fmus(tmp_path / "run3", dist=nodist)] == [tmp_path / "run3" / "fmu"] * 2

@@ -26,9 +26,9 @@ from pathlib import Path
 from typing import Callable
 
 from riapc.store import cache
-from riapc.store.atomic import write_atomic
+from riapc.store.atomic import atomic_file, write_atomic
 
-__all__ = ["KIND", "STAMP", "KEEP", "MAX_AGE_S", "inputs_key", "reuse"]
+__all__ = ["KIND", "STAMP", "KEEP", "MAX_AGE_S", "inputs_key", "reuse", "copy_into"]
 
 #: The cache's folder for FMU pairs.
 KIND = "fmu"
@@ -125,3 +125,16 @@ def reuse(key: str | None, names: tuple[str, str],
         shutil.rmtree(tmp, ignore_errors=True)
     _prune(folder.parent)
     return folder / names[0], folder / names[1]
+
+
+def copy_into(pair: tuple[Path, Path], folder: Path) -> tuple[Path, Path]:
+    """Copy a kept pair into ``folder`` (each file atomically, its time kept): a run's FMUs stay in its
+    own ``<out>/fmu``, readable wherever ``<out>`` is (a sweep's remote workers), and pruning the cache
+    never removes a pair that a run is using."""
+    out = []
+    for src in pair:
+        dest = folder / src.name
+        with atomic_file(dest) as tmp:
+            shutil.copy2(src, tmp)
+        out.append(dest)
+    return out[0], out[1]

@@ -130,9 +130,9 @@ def ensure_fmus(out: str | Path, dist: str | Path = "dist", kind: str = "python"
     Uses ``dist/`` when both FMUs there are newer than ``fmu_src/*.py`` and the bundled layers
     they run (``riapc/{errors,__init__}.py`` and ``riapc/`` :data:`FMU_LAYERS`), else ``<out>/fmu``
     under the same rule, else the pair in the user cache built from the same inputs (a content
-    hash, :mod:`riapc.experiments.fmu_reuse`, docs/cache.md), built there once
-    (:func:`riapc.fmi.fmubuild.build`); with the cache off, builds into ``<out>/fmu``.  ``dist/`` is
-    never overwritten.
+    hash, :mod:`riapc.experiments.fmu_reuse`, docs/cache.md; built there once by
+    :func:`riapc.fmi.fmubuild.build`) copied into ``<out>/fmu``; with the cache off, builds into
+    ``<out>/fmu``.  ``dist/`` is never overwritten.
 
     Returns
     -------
@@ -162,7 +162,7 @@ def ensure_fmus(out: str | Path, dist: str | Path = "dist", kind: str = "python"
     core = compiled_path(*(f"_native{suffix}" for suffix in importlib.machinery.EXTENSION_SUFFIXES))
     key = fmu_reuse.inputs_key(Path(__file__).resolve().parents[1], src, [core] if core else [], ("pythonfmu", "fmi2"))
     kept = fmu_reuse.reuse(key, (CONTROLLER_FMU, PLANT_FMU), build)
-    return kept if kept is not None else build(Path(out) / "fmu")
+    return build(Path(out) / "fmu") if kept is None else fmu_reuse.copy_into(kept, Path(out) / "fmu")
 
 
 def fmi_version_of(fmu: str | Path) -> int:
