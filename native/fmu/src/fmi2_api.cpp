@@ -5,12 +5,11 @@
 #include <cstdint>
 #include <exception>
 #include <memory>
-#include <mutex>
 #include <new>
-#include <set>
 #include <string>
 
 #include "fmi2Functions.h"
+#include "live_set.hpp"
 #include "slave.hpp"
 
 namespace {
@@ -23,22 +22,12 @@ struct Component {
   fmi2CallbackFunctions callbacks;  // a copy: the host's struct need not outlive fmi2Instantiate
 };
 
-// The live instances of this binary.  A component is looked up by its pointer value before it is
-// used, so a NULL, freed or garbage pointer, or an instance of the other FMU (both binaries are
-// often loaded in one process), is refused without being dereferenced.  Never destroyed (no static
-// destructor at exit or dlclose while a host still frees instances).
-std::mutex& live_mutex() {
-  static auto* m = new std::mutex;
-  return *m;
-}
-std::set<const void*>& live() {
-  static auto* s = new std::set<const void*>;
-  return *s;
-}
+// The live FMI 2.0 instances of this binary (live_set.hpp: a handle is looked up before it is used).
+struct Fmi2Api;
+riapc_fmu::LiveSet& live() { return riapc_fmu::LiveSet::of<Fmi2Api>(); }
 
 Slave* slave_of(fmi2Component c) {
-  std::lock_guard<std::mutex> lock(live_mutex());
-  if (c == nullptr || live().count(c) == 0) return nullptr;
+  if (!live().contains(c)) return nullptr;
   return static_cast<Component*>(c)->slave.get();
 }
 
@@ -100,7 +89,6 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
       host_log(functions, name, fmi2Error, "fmi2Instantiate: " + error);
       return nullptr;
     }
-    std::lock_guard<std::mutex> lock(live_mutex());
     live().insert(comp.get());
     return comp.release();
   } catch (const std::exception& e) {
@@ -113,8 +101,7 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
 
 FMI2_Export void fmi2FreeInstance(fmi2Component c) {
   {
-    std::lock_guard<std::mutex> lock(live_mutex());
-    if (c == nullptr || live().erase(c) == 0) return;  // not an instance of this binary (or freed twice)
+    if (!live().erase(c)) return;  // not an instance of this binary (or freed twice)
   }
   try {
     delete static_cast<Component*>(c);  // the Slave frees every FMU state it still holds

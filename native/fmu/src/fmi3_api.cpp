@@ -7,9 +7,7 @@
 // and why.  Nothing a host can pass makes this return fmi3Fatal or throw across the C boundary.
 #include <exception>
 #include <memory>
-#include <mutex>
 #include <new>
-#include <set>
 #include <string>
 
 #include "fmi3_support.hpp"
@@ -26,21 +24,13 @@ using f3::N;
 using f3::S;
 using f3::T;
 
-// The live FMI 3.0 instances of this binary, apart from the FMI 2.0 ones (fmi2_api.cpp): a NULL,
-// freed or garbage pointer, an instance of the other FMU or one made by fmi2Instantiate is refused
-// without being dereferenced.  Never destroyed (see fmi2_api.cpp).
-std::mutex& live_mutex() {
-  static auto* m = new std::mutex;
-  return *m;
-}
-std::set<const void*>& live() {
-  static auto* s = new std::set<const void*>;
-  return *s;
-}
+// The live FMI 3.0 instances of this binary, apart from the FMI 2.0 ones (live_set.hpp): one made by
+// fmi2Instantiate is refused here without being dereferenced.
+struct Fmi3Api;
+riapc_fmu::LiveSet& live() { return riapc_fmu::LiveSet::of<Fmi3Api>(); }
 
 Instance* instance_of(fmi3Instance c) {
-  std::lock_guard<std::mutex> lock(live_mutex());
-  if (c == nullptr || live().count(c) == 0) return nullptr;
+  if (!live().contains(c)) return nullptr;
   return static_cast<Instance*>(c);
 }
 
@@ -141,7 +131,6 @@ FMI3_Export fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fm
       return nullptr;
     }
     in->build_scalars();
-    std::lock_guard<std::mutex> lock(live_mutex());
     live().insert(in.get());
     return in.release();
   } catch (const std::exception& e) {
@@ -154,8 +143,7 @@ FMI3_Export fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fm
 
 FMI3_Export void fmi3FreeInstance(fmi3Instance c) {
   {
-    std::lock_guard<std::mutex> lock(live_mutex());
-    if (c == nullptr || live().erase(c) == 0) return;  // not an FMI 3.0 instance of this binary (or freed twice)
+    if (!live().erase(c)) return;  // not an FMI 3.0 instance of this binary (or freed twice)
   }
   try {
     delete static_cast<Instance*>(c);  // the Slave frees every FMU state it still holds

@@ -19,12 +19,6 @@ namespace riapc_fmu {
 
 namespace {
 
-std::string fmt_g(double x) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, "%g", x);
-  return buf;
-}
-
 /// Python's list repr of n copies of x ([1.0, 1.0, ...]).
 std::string list_of(double x, int n) {
   std::string s = "[";
@@ -62,17 +56,17 @@ std::shared_ptr<Model> perturbed(const Model& model, double mass_scale, double l
   // _per_joint: every scale in SCALE_RANGE (a scalar FMU parameter broadcast to the n joints)
   auto check_scale = [&](double s, const char* name) {
     if (!std::isfinite(s) || s < c.scale_min || s > c.scale_max)
-      throw std::runtime_error(std::string(name) + ": every scale must lie in [" + fmt_g(c.scale_min) + ", " +
-                               fmt_g(c.scale_max) + "], got " + list_of(s, n));
+      throw std::runtime_error(std::string(name) + ": every scale must lie in [" + riapc::format_g(c.scale_min) + ", " +
+                               riapc::format_g(c.scale_max) + "], got " + list_of(s, n));
   };
   check_scale(mass_scale, "mass_scale");
   check_scale(length_scale, "length_scale");
   if (!(std::isfinite(payload_mass) && 0.0 <= payload_mass && payload_mass <= c.payload_mass_max))
-    throw std::runtime_error("payload_mass: must be finite and in [0, " + fmt_g(c.payload_mass_max) + "] kg, got " +
+    throw std::runtime_error("payload_mass: must be finite and in [0, " + riapc::format_g(c.payload_mass_max) + "] kg, got " +
                              riapc::format_number(payload_mass));
   for (int k = 0; k < 3; ++k)
     if (!std::isfinite(payload_offset[k]) || std::abs(payload_offset[k]) > c.payload_offset_max)
-      throw std::runtime_error("payload_offset: expected 3 finite values within +-" + fmt_g(c.payload_offset_max) +
+      throw std::runtime_error("payload_offset: expected 3 finite values within +-" + riapc::format_g(c.payload_offset_max) +
                                " m, got (" + riapc::format_number(payload_offset[0]) + ", " + riapc::format_number(payload_offset[1]) + ", " +
                                riapc::format_number(payload_offset[2]) + ")");
   if (!model.existFrame(c.payload_frame))
@@ -225,7 +219,7 @@ std::string Plant::step(const double* tau, double h) {
   for (int i = 0; i < n; ++i)
     if (!std::isfinite(u[i])) return "tau: every value must be finite";
   if (!(std::isfinite(h) && 0.0 < h && h <= max_step_))
-    return "h: step must be finite, > 0 and <= " + fmt_g(max_step_) + " s, got " + riapc::format_number(h);
+    return "h: step must be finite, > 0 and <= " + riapc::format_g(max_step_) + " s, got " + riapc::format_number(h);
   PlantState& s = state;
   const double t0 = s.t;
   keep_.q = s.q;  // all-or-nothing
@@ -307,7 +301,7 @@ std::string Plant::step(const double* tau, double h) {
     s.fired = keep_.fired;
     s.tau_applied = keep_.tau_applied;
     s.saturated = keep_.saturated;
-    return "step [" + fmt_g(t0) + ", " + fmt_g(t0 + h) + "] s: the integration gave a non-finite state (h = " + fmt_g(h) +
+    return "step [" + riapc::format_g(t0) + ", " + riapc::format_g(t0 + h) + "] s: the integration gave a non-finite state (h = " + riapc::format_g(h) +
            " s over " + std::to_string(m) + " RK4 sub-steps is too long for this torque and state); the state was kept";
   }
   s.t = t0 + h;

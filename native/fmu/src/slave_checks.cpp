@@ -8,13 +8,6 @@
 namespace riapc_fmu {
 namespace {
 
-/// Python's format(x, "g").
-std::string fmt_g(double x) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, "%g", x);
-  return buf;
-}
-
 /// Python's repr of a parameter value of this variable's type.
 std::string value_repr(const ScalarVar& v, const Values& vals) {
   const auto slot = static_cast<std::size_t>(v.slot);
@@ -66,12 +59,12 @@ std::string Slave::check_parameters() const {
     const std::string unit = v.unit.empty() ? "" : " " + v.unit;
     const std::string open = v.low_open ? "(" : "[";
     if (v.has_low && (v.low_open ? x <= v.low : x < v.low)) {
-      const std::string rng = v.has_high ? open + fmt_g(v.low) + ", " + fmt_g(v.high) + "]"
-                                         : std::string(v.low_open ? ">" : ">=") + " " + fmt_g(v.low);
+      const std::string rng = v.has_high ? open + riapc::format_g(v.low) + ", " + riapc::format_g(v.high) + "]"
+                                         : std::string(v.low_open ? ">" : ">=") + " " + riapc::format_g(v.low);
       return "parameter " + v.name + " = " + value_repr(v, v_) + " must be " + (v.has_high ? "in " : "") + rng + unit;
     }
     if (v.has_high && x > v.high) {
-      const std::string rng = v.has_low ? open + fmt_g(v.low) + ", " + fmt_g(v.high) + "]" : "<= " + fmt_g(v.high);
+      const std::string rng = v.has_low ? open + riapc::format_g(v.low) + ", " + riapc::format_g(v.high) + "]" : "<= " + riapc::format_g(v.high);
       return "parameter " + v.name + " = " + value_repr(v, v_) + " must be " + (v.has_low ? "in " : "") + rng + unit;
     }
   }
@@ -85,7 +78,7 @@ std::string Slave::check_inputs(const std::vector<const std::vector<const Scalar
       if (!std::isfinite(x))
         return "input " + v->name + " = " + num(x) + " at t = " + num(t) + " is not finite; step discarded";
       if (v->has_high && std::abs(x) > v->high)
-        return "input " + v->name + " = " + num(x) + " at t = " + num(t) + " exceeds +-" + fmt_g(v->high) + " " +
+        return "input " + v->name + " = " + num(x) + " at t = " + num(t) + " exceeds +-" + riapc::format_g(v->high) + " " +
                v->unit + "; step discarded";
     }
   }
@@ -97,7 +90,7 @@ std::string Slave::check_outputs(double t) const {
     const double x = v_.r[static_cast<std::size_t>(v->slot)];
     if (!std::isfinite(x)) return "output " + v->name + " = " + num(x) + " at t = " + num(t) + " is not finite; step discarded";
     if (v->has_high && std::abs(x) > v->high)
-      return "output " + v->name + " = " + num(x) + " at t = " + num(t) + " exceeds its bound +-" + fmt_g(v->high) +
+      return "output " + v->name + " = " + num(x) + " at t = " + num(t) + " exceeds its bound +-" + riapc::format_g(v->high) +
              (v->unit.empty() ? "" : " " + v->unit) + "; step discarded";
   }
   return "";

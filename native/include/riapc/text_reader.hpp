@@ -37,6 +37,13 @@ inline std::string format_number(double x) {
   return buf;
 }
 
+/// A range bound for a message as Python's format(x, "g") writes it (6 significant digits: "1e-06", "75").
+inline std::string format_g(double x) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%g", x);
+  return buf;
+}
+
 /// Line and word reader; throws `Error` (constructible from a std::string) on every failure.
 template <class Error>
 class TextReader {
