@@ -11,6 +11,7 @@
 #include <string>
 
 #include "fmi3_support.hpp"
+#include "live_set.hpp"
 
 namespace {
 
