@@ -97,6 +97,33 @@ def _default_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
+def _live_workers(pid: int) -> list[psutil.Process]:
+    """The running children of ``pid`` that are pool workers: a short-lived child (a build
+    subprocess, the multiprocessing resource tracker) may exit, or be a not-yet-reaped zombie,
+    between listing the children and reading their command lines; such a child is skipped."""
+    workers = []
+    try:
+        children = psutil.Process(pid).children()
+    except psutil.NoSuchProcess:
+        return workers
+    for child in children:
+        try:
+            if "resource_tracker" not in " ".join(child.cmdline()):
+                workers.append(child)
+        except (psutil.NoSuchProcess, psutil.ZombieProcess, psutil.AccessDenied):
+            continue
+    return workers
+
+
+def _still_running(process: psutil.Process) -> bool:
+    """A zombie has stopped: it only waits for its (new) parent to reap it, which in a container
+    whose PID 1 does not reap may never happen."""
+    try:
+        return process.status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return False
+
+
 def test_ctrl_c_stops_every_worker_and_writes_no_summary(tmp_path: Path) -> None:
     """SIGINT to the process group (what a terminal's Ctrl-C sends) in the middle of a 2-worker batch."""
     out = tmp_path / "out"
@@ -108,7 +135,7 @@ def test_ctrl_c_stops_every_worker_and_writes_no_summary(tmp_path: Path) -> None
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and proc.poll() is None:
-            workers = [c for c in psutil.Process(proc.pid).children() if "resource_tracker" not in " ".join(c.cmdline())]
+            workers = _live_workers(proc.pid)
             if len(workers) >= 2:
                 children = psutil.Process(proc.pid).children(recursive=True)
                 break
@@ -124,6 +151,6 @@ def test_ctrl_c_stops_every_worker_and_writes_no_summary(tmp_path: Path) -> None
     assert proc.returncode == 130, err
     assert b"interrupted" in err
     gone, alive = psutil.wait_procs(children, timeout=10)
-    assert not alive, alive
+    assert not [p for p in alive if _still_running(p)], alive
     left = sorted(p.name for p in out.iterdir()) if out.exists() else []
     assert "summary.json" not in left and "summary.md" not in left and not [n for n in left if n.endswith(".tmp")], left
