@@ -64,7 +64,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from riapc.experiments import bench
 
-    horizons = tuple(args.horizon) if args.horizon else ((5, 10, 20) if args.quick else bench.HORIZONS)
+    horizons = tuple(args.horizon) if args.horizon else None  # bench.HORIZONS, or QUICK_HORIZONS with --quick
     doc = bench.run_bench(quick=args.quick, horizons=horizons, progress=_progress_printer(args.quiet),
                           cosim=not args.no_cosim, sweep=not args.no_sweep)
     json_path, png = bench.write_bench(doc, Path(args.out))
@@ -153,7 +153,7 @@ def _parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_cmd_run)
 
     s = sub.add_parser("bench", help="per-step cost of every controller (bench.json, bench.png)")
-    s.add_argument("--quick", action="store_true", help="fewer steps and horizons 5, 10, 20")
+    s.add_argument("--quick", action="store_true", help="100 steps per arm and horizons 1, 10, 40 (every configuration still runs)")
     s.add_argument("--horizon", type=int, action="append", help="horizon to measure (repeatable)")
     s.add_argument("--no-cosim", action="store_true", help="skip the co-simulation overhead rows")
     s.add_argument("--no-sweep", action="store_true", help="skip the Dask sweep throughput rows")

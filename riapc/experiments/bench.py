@@ -1,18 +1,26 @@
 """`riapc bench`: the per-step cost of every controller, a first-class product property.
 
-Method: one closed-loop run of RIAPC through a 0.2 rad position jump (joints 2 and 3, at 4.8 s)
-records the measured states; then every (controller, core, horizon) configuration is stepped on
-*those same states*, all in one process and interleaved (step k of every configuration before
-step k+1 of any), BLAS pinned to one thread, so that machine noise falls on all of them alike.
-lq/lq_robust/iapc/riapc run on both cores (``core``: "native", the compiled ``riapc._native``,
-and "numpy", the reference); qp_mpc on numpy; riapc with LMT interpolation (numpy) at n_c = 10.  Each step is timed with ``perf_counter``; the
-gain error against ``scipy.linalg.solve_discrete_are`` is evaluated on a subsample of steps,
-outside the timed region.  Speed goals live here, never in timed tests.
+Method.  On each arm of :mod:`riapc.experiments.bench_setup` (PUMA-560, 6 joints; Panda with its
+fingers locked, 7; Panda, 9) one closed-loop RIAPC run through a 0.2 rad position jump records the
+measured states; then every configuration (controller x core x linearisation x QP solver x
+horizon x arm, :func:`~riapc.experiments.bench_setup.configurations`) is stepped on *its arm's
+recorded states*, all in one process and interleaved: step k of every configuration before step
+k+1 of any, the order rotated by one configuration each step, so that machine noise and cache
+eviction fall on all of them alike.  BLAS is pinned to one thread (threadpoolctl) and Python's
+cyclic garbage collector is off while timing, as in a real-time loop.  Each step is timed around
+``controller.step`` with ``perf_counter`` (the Python call included); the first step of each
+configuration solves its DAREs from scratch and is reported apart (``first_step_us``), not in
+the statistics.  qp_mpc on a large QP (more than 60 decision variables) is stepped on a window
+of the states around the jump (``steps`` says how many).  The gain error against
+``scipy.linalg.solve_discrete_are`` is evaluated on a subsample of steps, outside the timed region.
+
+Ratios (``ratios``) are taken between medians of this same run.  Speed goals live here, never in
+timed tests.
 """
 
 from __future__ import annotations
 
-import dataclasses
+import gc
 import json
 import os
 import platform
@@ -32,20 +40,22 @@ from riapc.control.linearize import Linearizer
 from riapc.control.settings import ControllerSettings
 from riapc.control.weights import lq_ml_weights
 from riapc.errors import FmuBuildError
+from riapc.experiments import bench_setup as setup
 from riapc.experiments import sweep as sweep_mod
 from riapc.fmi import cosim as cosim_mod
 from riapc.fmi import native_build
-from riapc.model import plant as pl
-from riapc.model import robots, trajectory
 from riapc.report.atomic import write_atomic
 from riapc.report.experiment_plots import bench_figure
-from riapc.sim.simulate import simulate
+from riapc.report.progress import progress_bar
 
-__all__ = ["run_bench", "write_bench", "format_bench", "HORIZONS"]
+__all__ = ["run_bench", "write_bench", "format_bench", "HORIZONS", "QUICK_HORIZONS", "SCHEMA"]
 
-HORIZONS = (5, 10, 20, 50, 200)
-#: Cores a controller is measured on: every one of its catalogue entry's (qp_mpc has only numpy).
-CORES = catalogue.CORES
+HORIZONS = setup.HORIZONS
+QUICK_HORIZONS = setup.QUICK_HORIZONS
+#: ``bench.json``'s format (2: arms, linearisation and QP-solver axes, ratios; issue 22).
+SCHEMA = "riapc-bench/2"
+#: qp_mpc with more decision variables than this is stepped on a window of the states.
+QP_FULL_VARIABLES = 60
 
 
 def _machine() -> dict[str, Any]:
@@ -56,21 +66,12 @@ def _machine() -> dict[str, Any]:
         "python": platform.python_version(),
         "numpy": np.__version__,
         "scipy": scipy.__version__,
+        "loadavg_start": list(os.getloadavg()),
     }
 
 
-def _record_states(t0: float, t1: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    model = robots.puma560()
-    ref = trajectory.default_reference()
-    k = ref.index(t0)
-    jump = pl.Disturbance(4.8, "position_jump", np.array([0, 0.2, 0.2, 0, 0, 0.0]))
-    p = pl.Plant(model, pl.PlantSettings(tau_max=robots.PUMA560_TAU_MAX, disturbances=(jump,)), ref.q[k], ref.qd[k])
-    p.t = t0
-    tr = simulate(make_controller("riapc", model, ref), p, ref, t0, t1)
-    return tr.t, tr.q, tr.qd
-
-
 def _gain_error(ctrl: Any, settings: ControllerSettings) -> float:
+    """Largest relative Frobenius error of the controller's gains against scipy's DARE solution."""
     A, B = ctrl.model_matrices
     w = lq_ml_weights(settings)
     K_lq, K_ml = ctrl.gains
@@ -85,14 +86,12 @@ def _gain_error(ctrl: Any, settings: ControllerSettings) -> float:
     return worst
 
 
-def _scipy_dare_us(calls: int = 40) -> dict[str, float]:
+def _scipy_dare_us(arm: setup.Arm, calls: int = 40) -> dict[str, float]:
     """Median cost of one ``scipy.linalg.solve_discrete_are`` call on the controller's problems [us]
     (the reason for the warm Newton step: two of them per 1 ms step)."""
-    model = robots.puma560()
-    ref = trajectory.default_reference()
-    s = ControllerSettings()
-    lin = Linearizer(model, s.sample_time)
-    A, B = np.zeros((12, 12)), np.zeros((12, 6))
+    s, ref, n = arm.settings, arm.reference, arm.n
+    lin = Linearizer(arm.model, s.sample_time)
+    A, B = np.zeros((2 * n, 2 * n)), np.zeros((2 * n, n))
     w = lq_ml_weights(s)
     out = {}
     for name, (Q, R) in {"lq": (w.V, w.W), "ml": (w.V_ml, w.W_ml)}.items():
@@ -100,94 +99,162 @@ def _scipy_dare_us(calls: int = 40) -> dict[str, float]:
         for i in range(calls):
             k = (i * 523) % len(ref.q)
             lin.discrete(ref.q[k], ref.qd[k], ref.tau[k], A, B)
-            tic = time.perf_counter()
-            scipy.linalg.solve_discrete_are(A, B, Q, R)
-            times.append(time.perf_counter() - tic)
+            with threadpool_limits(limits=1):
+                tic = time.perf_counter()
+                scipy.linalg.solve_discrete_are(A, B, Q, R)
+                times.append(time.perf_counter() - tic)
         out[f"{name}_median_us"] = float(np.median(times) * 1e6)
     return out
 
 
+def _window(cfg: setup.Config, arm: setup.Arm, quick: bool) -> tuple[int, int]:
+    """Steps [start, stop) of ``arm``'s states this configuration is stepped on."""
+    steps = len(arm.t)
+    cap = steps
+    if cfg.controller == "qp_mpc":
+        nu = arm.n * cfg.horizon
+        if nu > 2 * QP_FULL_VARIABLES:
+            cap = 10 if quick else 100
+        elif nu > QP_FULL_VARIABLES:
+            cap = 30 if quick else 300
+    cap = min(cap, steps)
+    start = min(max(arm.jump_index - 5, 0), steps - cap)
+    return start, start + cap
+
+
+def _precomputation(ctrl: Any) -> dict[str, Any] | None:
+    """What a controller reports of its precomputation (``linearization = "reference"``), else None."""
+    info = getattr(ctrl, "precomputation", None)
+    if callable(info):
+        info = info()
+    if info is None:
+        return None
+    return {k: (float(v) if isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool) else v)
+            for k, v in dict(info).items()}
+
+
+def _build(arms: dict[str, setup.Arm], horizons: tuple[int, ...], controllers: tuple[str, ...] | None, quick: bool,
+           say: Callable[[str], None]) -> tuple[list[dict[str, Any]], list[dict[str, str]]]:
+    cfgs, skipped = setup.configurations(arms, horizons, controllers)
+    say(f"building {len(cfgs)} controllers")
+    out = []
+    for cfg, settings in cfgs:
+        arm = arms[cfg.arm]
+        tic = time.perf_counter()
+        ctrl = make_controller(cfg.controller, arm.model, arm.reference, settings)
+        build_s = time.perf_counter() - tic
+        start, stop = _window(cfg, arm, quick)
+        out.append({"cfg": cfg, "settings": settings, "ctrl": ctrl, "arm": arm, "start": start, "stop": stop,
+                    "times": np.zeros(stop - start), "build_s": build_s, "gain_err": 0.0})
+    return out, skipped
+
+
+def _step_all(runs: list[dict[str, Any]], checks: int, show: bool) -> None:
+    """The interleaved, timed loop (see the module docstring)."""
+    total = max(r["stop"] for r in runs)
+    perf = time.perf_counter
+    bar = progress_bar(total, "riapc bench: interleaved steps", "step", enabled=show, mininterval=0.5)
+    gc.collect()
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        with threadpool_limits(limits=1):
+            for k in range(total):
+                m = len(runs)
+                for i in range(m):
+                    r = runs[(i + k) % m]
+                    if not r["start"] <= k < r["stop"]:
+                        continue
+                    arm, ctrl = r["arm"], r["ctrl"]
+                    tk, qk, qdk = float(arm.t[k]), arm.q[k], arm.qd[k]
+                    tic = perf()
+                    ctrl.step(tk, qk, qdk)
+                    r["times"][k - r["start"]] = perf() - tic
+                    j = k - r["start"]
+                    n = r["stop"] - r["start"]
+                    if j == 1 or j % max(1, n // checks) == 0:
+                        r["gain_err"] = max(r["gain_err"], _gain_error(ctrl, r["settings"]))
+                bar.update(1)
+    finally:
+        if was_enabled:
+            gc.enable()
+        bar.close()
+
+
+def _row(r: dict[str, Any]) -> dict[str, Any]:
+    cfg, s = r["cfg"], r["settings"]
+    us = r["times"][1:] * 1e6  # step 0 solves the DAREs from scratch (start-up)
+    return {
+        "key": cfg.key, "label": cfg.label, "arm": cfg.arm, "n_joints": r["arm"].n, "controller": cfg.controller,
+        "core": cfg.core, "linearization": getattr(s, "linearization", "state"),
+        "qp_solver": s.qp_solver if cfg.controller == "qp_mpc" else None, "interpolation": s.interpolation,
+        "horizon": cfg.horizon, "steps": int(us.size), "median_us": float(np.median(us)),
+        "p99_us": float(np.percentile(us, 99)), "max_us": float(us.max()), "first_step_us": float(r["times"][0] * 1e6),
+        "build_s": r["build_s"], "gain_rel_err_max": r["gain_err"], "precomputation": _precomputation(r["ctrl"]),
+    }
+
+
 def run_bench(
     quick: bool = False,
-    horizons: tuple[int, ...] = HORIZONS,
+    horizons: tuple[int, ...] | None = None,
     controllers: tuple[str, ...] | None = None,
     progress: Callable[[str], None] | None = None,
     cosim: bool = True,
     sweep: bool = True,
+    arms: tuple[str, ...] = tuple(setup.ARMS),
 ) -> dict[str, Any]:
-    """Measure the per-step cost; returns the ``bench.json`` document.
+    """Measure the per-step cost; returns the ``bench.json`` document (format :data:`SCHEMA`).
 
     Parameters
     ----------
     quick : bool
-        300 steps (4.75-5.05 s) instead of 1500 (4.7-6.2 s); cosim rows over 2 s instead of 20 s.
-    horizons : tuple of int
-        Control horizons n_c to measure.
+        100 recorded steps per arm around the jump instead of 1500, horizons
+        :data:`QUICK_HORIZONS`; cosim rows over 2 s instead of 20 s.  Every configuration still runs.
+    horizons : tuple of int, optional
+        Control horizons n_c of the cost-against-n_c axis (default :data:`HORIZONS`, or
+        :data:`QUICK_HORIZONS` with ``quick``); n_c = 10 (the peers, the joints axis) always runs.
     controllers : tuple of str, optional
         Catalogue names (:func:`riapc.control.catalogue.names`, the default: every controller).
     progress : callable, optional
-        Called with a short status line.
+        Called with a short status line; also turns the progress display of the timed loop on.
     cosim : bool
         Add the "cosim" rows (wall seconds per simulated second, library and FMU).
     sweep : bool
         Add the "sweep" rows (Monte Carlo throughput in tasks per minute, 1 and 2 Dask workers).
+    arms : tuple of str
+        Keys of :data:`riapc.experiments.bench_setup.ARMS`.
     """
     say = progress or (lambda s: None)
-    controllers = catalogue.names() if controllers is None else tuple(controllers)
-    t0, t1 = (4.75, 5.05) if quick else (4.7, 6.2)
-    say(f"recording the closed-loop states {t0}-{t1} s")
-    ts, qs, qds = _record_states(t0, t1)
-    model = robots.puma560()
-    ref = trajectory.default_reference()
-    steps = len(ts)
-    # qp_mpc at long horizons costs 0.1-1 s a step: cap its steps so the benchmark stays bounded.
-    qp_cap = {5: steps, 10: steps, 20: steps, 50: min(steps, 100), 200: min(steps, 10)}
-    configs = []
-
-    def add(name: str, nc: int, core: str, interpolation: str = "lm") -> None:
-        changes = {"interpolation": interpolation} if interpolation != "lm" else {}
-        settings = ControllerSettings(horizon=nc, core=core, **changes)
-        cap = qp_cap.get(nc, 10) if name == "qp_mpc" else steps
-        configs.append({"name": name, "horizon": nc, "core": core, "interpolation": interpolation, "settings": settings,
-                        "ctrl": make_controller(name, model, ref, settings), "times": [], "gain_err": 0.0, "steps": cap})
-
-    for nc in horizons:
-        for name in controllers:
-            for core in catalogue.get(name).cores:
-                add(name, nc, core)
-    if "riapc" in controllers and 10 in horizons and _has_setting("interpolation"):
-        add("riapc", 10, "numpy", "lmt")
-    check_every = max(1, steps // 30)
-    say(f"stepping {len(configs)} configurations x {steps} steps, interleaved")
-    perf = time.perf_counter
-    with threadpool_limits(limits=1):
-        for k in range(steps):
-            tk, qk, qdk = float(ts[k]), qs[k], qds[k]
-            for c in configs:
-                if k >= c["steps"]:
-                    continue
-                ctrl = c["ctrl"]
-                tic = perf()
-                ctrl.step(tk, qk, qdk)
-                c["times"].append(perf() - tic)
-                if k % check_every == 0 or k == 1:
-                    c["gain_err"] = max(c["gain_err"], _gain_error(ctrl, c["settings"]))
-            if k % 100 == 0:
-                say(f"  step {k}/{steps}")
-    results = []
-    for c in configs:
-        us = np.asarray(c["times"][1:]) * 1e6  # step 0 solves the DAREs from scratch (start-up)
-        results.append({
-            "controller": c["name"], "core": c["core"], "interpolation": c["interpolation"], "horizon": c["horizon"],
-            "steps": int(us.size), "median_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99)),
-            "max_us": float(us.max()), "first_step_us": float(c["times"][0] * 1e6), "gain_rel_err_max": c["gain_err"],
-        })
-    doc: dict[str, Any] = {"sample_time_s": 0.001, "machine": _machine(), "quick": quick,
-                           "states": {"t_start_s": t0, "t_stop_s": t1, "steps": steps,
-                                      "disturbance": "position_jump 0.2 rad on joints 2, 3 at 4.8 s"},
-                           "results": results}
+    horizons = tuple(horizons) if horizons else (QUICK_HORIZONS if quick else HORIZONS)
+    wall0 = time.perf_counter()
+    say(f"recording the closed-loop states of {', '.join(arms)}")
+    arm_map = setup.arm_states(tuple(arms), quick)
+    runs, skipped = _build(arm_map, horizons, controllers, quick, say)
+    say(f"stepping {len(runs)} configurations, interleaved")
+    _step_all(runs, 10 if quick else 30, progress is not None)
+    results = [_row(r) for r in runs]
+    for r in runs:
+        release = getattr(r["ctrl"], "release", None)
+        if release is not None:
+            release()
+    doc: dict[str, Any] = {
+        "schema": SCHEMA, "sample_time_s": 0.001, "machine": _machine(), "quick": quick,
+        "axes": {"horizons": sorted(set(horizons) | {setup.BASE_HORIZON}), "base_horizon": setup.BASE_HORIZON,
+                 "arms": {a: arm_map[a].n for a in arms}, "linearizations": list(setup.choices("linearization"))
+                 or ["state"], "qp_solvers": list(setup.choices("qp_solver"))},
+        "states": {a: {"t_start_s": float(m.t[0]), "t_stop_s": float(m.t[-1] + m.reference.h), "steps": len(m.t),
+                       "disturbance": f"position_jump {m.jump_size:g} rad on joints 2, 3 at {m.jump_time} s"}
+                   for a, m in arm_map.items()},
+        "results": results, "skipped": skipped,
+        "method": {"clock": "perf_counter", "gc": "off while timing", "blas_threads": 1, "order": "interleaved, rotated"},
+    }
+    doc["ratios"] = _ratios(results)
+    doc["growth"] = _growth(results)
     doc["goals"] = _goals(results)
-    doc["scipy_dare_us"] = _scipy_dare_us()
+    if "puma560" in arm_map:
+        doc["scipy_dare_us"] = _scipy_dare_us(arm_map["puma560"])
+    doc["machine"]["loadavg_end"] = list(os.getloadavg())
+    doc["stepping_wall_s"] = time.perf_counter() - wall0
     if sweep:
         say("sweep throughput (Dask, 1 and 2 workers)")
         doc["sweep"] = sweep_mod.bench_sweep(workers=(1, 2), tasks=8 if quick else 24)
@@ -200,63 +267,123 @@ def run_bench(
         doc["cosim"] = cosim_mod.overhead_benchmark(seconds=2.0 if quick else 20.0, native_fmus=native)
         if native is not None:
             shutil.rmtree(native[0].parent.parent, ignore_errors=True)
+    doc["wall_s"] = time.perf_counter() - wall0
     return doc
 
 
-def _has_setting(name: str) -> bool:
-    return name in {f.name for f in dataclasses.fields(ControllerSettings)}
+def _find(rows: list[dict[str, Any]], **match: Any) -> dict[str, Any] | None:
+    return next((r for r in rows if all(r.get(k) == v for k, v in match.items())), None)
+
+
+def _ratios(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Side-by-side ratios of medians of this run, per (arm, horizon)."""
+    out = []
+    groups: dict[tuple[str, int], list[dict[str, Any]]] = {}
+    for r in results:
+        groups.setdefault((r["arm"], r["horizon"]), []).append(r)
+
+    def add(what: str, num: dict[str, Any] | None, den: dict[str, Any] | None) -> None:
+        if num is not None and den is not None and num is not den:
+            out.append({"what": what, "arm": num["arm"], "horizon": num["horizon"], "numerator": num["key"],
+                        "denominator": den["key"], "ratio": num["median_us"] / den["median_us"]})
+
+    for (_, _), rows in groups.items():
+        lm = [r for r in rows if r["interpolation"] == "lm" or r["controller"] == "qp_mpc"]
+        for core in catalogue.CORES:
+            state = _find(lm, controller="riapc", core=core, linearization="state")
+            for r in lm:
+                if r["controller"] == "riapc" and r["core"] == core and r["linearization"] != "state":
+                    add(f"riapc {core}: {r['linearization']} / state", r, state)
+        nat = _find(lm, controller="riapc", core="native", linearization="state")
+        ref = _find(lm, controller="riapc", core="native", linearization="reference")
+        for r in lm:
+            if r["controller"] == "qp_mpc":
+                add(f"qp_mpc {r['qp_solver']} / riapc native state", r, nat)
+                add(f"qp_mpc {r['qp_solver']} / riapc native reference", r, ref)
+        add("qp_mpc daqp / qp_mpc osqp", _find(lm, controller="qp_mpc", qp_solver="daqp"),
+            _find(lm, controller="qp_mpc", qp_solver="osqp"))
+        for name in catalogue.names():
+            for lin in {r["linearization"] for r in lm}:
+                add(f"{name} {lin}: numpy / native", _find(lm, controller=name, core="numpy", linearization=lin),
+                    _find(lm, controller=name, core="native", linearization=lin))
+        lmt = _find(rows, controller="riapc", core="numpy", interpolation="lmt")
+        add("riapc numpy: lmt / lm", lmt, _find(lm, controller="riapc", core="numpy", linearization="state"))
+    return out
+
+
+def _growth(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per line of the n_c axis (PUMA-560): median cost ratio over horizon ratio, from the shortest to
+    the longest horizon (<= 1: at most linear growth)."""
+    out = {}
+    for label in sorted({r["label"] for r in results if r["arm"] == "puma560"}):
+        rs = sorted((r["horizon"], r["median_us"]) for r in results if r["arm"] == "puma560" and r["label"] == label)
+        if len(rs) >= 2 and rs[-1][0] > rs[0][0]:
+            (h0, c0), (h1, c1) = rs[0], rs[-1]
+            out[label] = {"from": h0, "to": h1, "cost_ratio": c1 / c0, "vs_linear": (c1 / c0) / (h1 / h0)}
+    return out
 
 
 def _goals(results: list[dict[str, Any]]) -> dict[str, Any]:
-    """The issues' speed goals (12: native core; 14: LMT), evaluated on this run's medians."""
-    by = {(r["controller"], r["core"], r["interpolation"], r["horizon"]): r for r in results}
+    """The issues' speed goals (12: native core; 14: LMT; 22: reference linearisation), on this run's
+    medians (PUMA-560, n_c = 10)."""
+    rows = [r for r in results if r["arm"] == "puma560" and r["horizon"] == setup.BASE_HORIZON]
     out: dict[str, Any] = {}
-    nat, num = by.get(("riapc", "native", "lm", 10)), by.get(("riapc", "numpy", "lm", 10))
+    nat = _find(rows, controller="riapc", core="native", linearization="state", interpolation="lm")
+    num = _find(rows, controller="riapc", core="numpy", linearization="state", interpolation="lm")
+    ref = _find(rows, controller="riapc", core="native", linearization="reference", interpolation="lm")
     if nat:
         out["native_riapc_n10_median_us"] = nat["median_us"]
         out["native_riapc_n10_p99_us"] = nat["p99_us"]
         out["native_riapc_n10_median_ok(<=50us)"] = nat["median_us"] <= 50.0
         out["native_riapc_n10_p99_ok(<=100us)"] = nat["p99_us"] <= 100.0
         if num:
-            out["numpy_over_native_riapc_n10"] = num["median_us"] / nat["median_us"]
             out["native_4x_cheaper_than_numpy_ok"] = num["median_us"] >= 4.0 * nat["median_us"]
-        q = by.get(("qp_mpc", "numpy", "lm", 10))
+        q = _find(rows, controller="qp_mpc", qp_solver="osqp")
         if q:
-            out["qp_mpc_over_native_riapc_n10"] = q["median_us"] / nat["median_us"]
-            out["native_30x_cheaper_than_qp_mpc_ok"] = q["median_us"] >= 30.0 * nat["median_us"]
-    lmt = by.get(("riapc", "numpy", "lmt", 10))
+            out["native_30x_cheaper_than_qp_mpc_osqp_ok"] = q["median_us"] >= 30.0 * nat["median_us"]
+    if ref:
+        out["native_reference_n10_median_us"] = ref["median_us"]
+        out["native_reference_n10_median_ok(<=5us)"] = ref["median_us"] <= 5.0
+        if nat:
+            out["native_reference_over_state_n10"] = ref["median_us"] / nat["median_us"]
+            out["native_reference_over_state_ok(<=0.15)"] = ref["median_us"] <= 0.15 * nat["median_us"]
+    lmt = _find(rows, controller="riapc", core="numpy", interpolation="lmt")
     if lmt and num:
-        out["lmt_over_lm_riapc_n10_numpy"] = lmt["median_us"] / num["median_us"]
         out["lmt_at_most_1.5x_lm_ok"] = lmt["median_us"] <= 1.5 * num["median_us"]
-    for core in CORES:
-        rs = sorted((r["horizon"], r["median_us"]) for (name, c, i, _), r in by.items()
-                    if name == "riapc" and c == core and i == "lm")
-        if len(rs) >= 2:
-            (h0, c0), (h1, c1) = rs[0], rs[-1]
-            out[f"{core}_riapc_cost_growth_vs_linear"] = (c1 / c0) / (h1 / h0) if h1 > h0 else None
-            out[f"{core}_riapc_growth_at_most_linear_ok"] = (c1 / c0) <= (h1 / h0)
     return out
 
 
 def write_bench(doc: dict[str, Any], out_dir: Path) -> tuple[Path, Path]:
-    """Write ``bench.json`` (atomically) and ``bench.png`` (cost against horizon)."""
+    """Write ``bench.json`` (atomically) and ``bench.png`` (cost against n_c and against joints)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = write_atomic(out_dir / "bench.json", json.dumps(doc, indent=2))
-    png = bench_figure(doc["results"], catalogue.names(), out_dir / "bench.png")
+    png = bench_figure(doc["results"], catalogue.names(), out_dir / "bench.png", base_horizon=setup.BASE_HORIZON,
+                       colors={n: catalogue.get(n).color for n in catalogue.names()})
     return path, png
 
 
 def format_bench(doc: dict[str, Any]) -> str:
-    """A terminal table of the results."""
-    lines = [f"{'controller':<10} {'core':<6} {'interp':<6} {'n_c':>4} {'steps':>6} {'median us':>10} {'p99 us':>9} "
-             f"{'max us':>9} {'gain err':>9}"]
-    for r in doc["results"]:
-        lines.append(f"{r['controller']:<10} {r['core']:<6} {r['interpolation']:<6} {r['horizon']:>4} {r['steps']:>6} "
-                     f"{r['median_us']:>10.1f} {r['p99_us']:>9.1f} {r['max_us']:>9.1f} {r['gain_rel_err_max']:>9.1e}")
+    """A terminal table of the results, then the ratios, growth and goals."""
+    lines = [f"{'arm':<8} {'n_c':>3} {'configuration':<28} {'steps':>5} {'median us':>10} {'p99 us':>9} "
+             f"{'max us':>9} {'gain err':>8}"]
+    for r in sorted(doc["results"], key=lambda r: (list(doc["axes"]["arms"]).index(r["arm"]), r["horizon"], r["key"])):
+        lines.append(f"{r['arm']:<8} {r['horizon']:>3} {r['label']:<28} {r['steps']:>5} {r['median_us']:>10.1f} "
+                     f"{r['p99_us']:>9.1f} {r['max_us']:>9.1f} {r['gain_rel_err_max']:>8.1e}")
+        if r.get("precomputation"):
+            lines.append(f"{'':13}precomputation: {json.dumps(r['precomputation'], default=str)}")
+    lines.append("ratios of medians (same run):")
+    for x in doc.get("ratios", []):
+        lines.append(f"  {x['arm']} n_c={x['horizon']}: {x['what']} = {x['ratio']:.3g}")
+    for label, g in doc.get("growth", {}).items():
+        lines.append(f"  growth {label}: n_c {g['from']} -> {g['to']}: x{g['cost_ratio']:.2f} ({g['vs_linear']:.2f} of linear)")
     for k, v in doc.get("goals", {}).items():
         lines.append(f"  {k}: {v}")
+    for s in doc.get("skipped", []):
+        lines.append(f"  skipped {s['config']}: {s['reason']}")
     for key in ("scipy_dare_us", "cosim", "sweep"):
         if key in doc:
             lines.append(f"  {key}: {json.dumps(doc[key], default=str)}")
+    m = doc["machine"]
+    lines.append(f"  load average {m['loadavg_start']} -> {m['loadavg_end']}; {doc['wall_s']:.0f} s")
     return "\n".join(lines)

@@ -112,37 +112,73 @@ def verify_figures(
     return p1, p2
 
 
-def bench_figure(results: Sequence[Mapping[str, Any]], controller_order: Sequence[str], path: str | Path) -> Path:
-    """``bench.png``: per-step cost against the horizon (solid median, dotted p99) of each controller.
+def bench_figure(results: Sequence[Mapping[str, Any]], controller_order: Sequence[str], path: str | Path,
+                 base_horizon: int = 10, colors: Mapping[str, str | None] | None = None) -> Path:
+    """``bench.png``: median per-step cost against the horizon n_c (left, the arm with the most
+    horizons) and against the number of joints at ``base_horizon`` (right), log scales, one line per
+    configuration label (controller, core, variant).
 
     Parameters
     ----------
     results : sequence of mapping
-        ``controller``, ``horizon``, ``median_us``, ``p99_us`` [us] rows (and ``core``,
-        ``interpolation``: one line per controller, core and interpolation).
+        ``riapc bench`` rows: ``label``, ``controller``, ``core``, ``arm``, ``n_joints``, ``horizon``,
+        ``median_us`` [us] (rows without ``label``/``arm``, of older documents, count as one arm).
     controller_order : sequence of str
         Legend order (every controller of ``results`` must be in it).
     path : str or Path
+    base_horizon : int
+        The horizon of the joints axis [samples].
+    colors : mapping of str to str, optional
+        Line colour per controller (the catalogue's).
     """
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    def key(r: Mapping[str, Any]) -> tuple[str, str, str]:
-        return r["controller"], r.get("core", "numpy"), r.get("interpolation", "lm")
-
-    lines = sorted({key(r) for r in results}, key=lambda k: (list(controller_order).index(k[0]), k[1], k[2]))
-    for line in lines:
-        rows = sorted((r for r in results if key(r) == line), key=lambda r: r["horizon"])
-        h = [r["horizon"] for r in rows]
-        name, core, interp = line
-        label = f"{name} ({core}{'' if interp == 'lm' else ', ' + interp})"
-        ax.plot(h, [r["median_us"] for r in rows], "o-" if core == "numpy" else "s--", label=f"{label} median")
-        ax.plot(h, [r["p99_us"] for r in rows], ":", color=ax.lines[-1].get_color(), alpha=0.7)
-    ax.axhline(1000.0, color="k", lw=0.8, ls="--", label="1 ms period")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("control horizon n_c [samples]")
-    ax.set_ylabel("cost per step [us] (solid median, dotted p99)")
-    ax.set_title("per-step controller cost (riapc bench)")
-    ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
+    rows = [{"label": f"{r['controller']} {r.get('core', 'numpy')}", "arm": "arm", "n_joints": 6, **r} for r in results]
+    order = list(controller_order)
+    labels = sorted({r["label"] for r in rows}, key=lambda lab: (order.index(lab.split()[0]), lab))
+    per_arm: dict[str, set[int]] = {}
+    for r in rows:
+        per_arm.setdefault(r["arm"], set()).add(r["horizon"])
+    main_arm = max(per_arm, key=lambda a: len(per_arm[a]))
+    markers = {"native": "s", "numpy": "o", "osqp": "o", "daqp": "^"}
+    fig, (ax_h, ax_n) = plt.subplots(1, 2, figsize=(11, 5.2), sharey=True)
+    cmap = plt.get_cmap("tab10")
+    for i, lab in enumerate(labels):
+        words = lab.split()
+        color = (colors or {}).get(words[0]) or cmap(i % 10)
+        style = dict(color=color, ls="--" if "numpy" in words else "-", marker=markers.get(words[1], "o"),
+                     mfc="none" if any(w in words for w in ("reference", "daqp", "lmt")) else color, ms=5, lw=1.3)
+        if "reference" in words:
+            style["ls"] = ":" if "numpy" in words else "-."
+        if "lmt" in words:
+            style["marker"] = "x"
+        hs = sorted((r["horizon"], r["median_us"]) for r in rows if r["label"] == lab and r["arm"] == main_arm)
+        if len(hs) > 1:
+            ax_h.plot([h for h, _ in hs], [c for _, c in hs], label=lab, **style)
+        elif hs:
+            ax_h.plot([hs[0][0]], [hs[0][1]], label=f"{lab} (n_c={hs[0][0]} only)", **{**style, "ls": "none"})
+        js = sorted((r["n_joints"], r["median_us"], r["arm"]) for r in rows if r["label"] == lab
+                    and r["horizon"] == base_horizon)
+        if js:
+            ax_n.plot([j for j, _, _ in js], [c for _, c, _ in js], **style)
+    arms = sorted({(r["n_joints"], r["arm"]) for r in rows if r["horizon"] == base_horizon})
+    for ax in (ax_h, ax_n):
+        ax.axhline(1000.0, color="k", lw=0.8, ls="--")
+        ax.set_yscale("log")
+        ax.grid(True, which="both", alpha=0.25)
+    ax_h.set_xscale("log")
+    ax_h.set_xticks(sorted(per_arm[main_arm]))
+    ax_h.set_xticklabels([str(h) for h in sorted(per_arm[main_arm])])
+    ax_h.minorticks_off()
+    ax_h.set_xlabel(f"control horizon n_c [samples] ({main_arm})")
+    ax_h.set_ylabel("median cost per step [us] (dashed black: the 1 ms period)")
+    ax_h.set_title("cost against n_c")
+    ax_n.set_xscale("log")
+    ax_n.set_xticks([j for j, _ in arms])
+    ax_n.set_xticklabels([f"{j}\n{a}" for j, a in arms])
+    ax_n.minorticks_off()
+    ax_n.set_xlabel(f"number of joints (n_c = {base_horizon})")
+    ax_n.set_title("cost against joints")
+    fig.legend(*ax_h.get_legend_handles_labels(), loc="lower center", ncol=4, fontsize=7, frameon=False)
+    fig.suptitle("per-step controller cost (riapc bench)")
+    fig.tight_layout(rect=(0, 0.16, 1, 1))
     return save_png(fig, path, dpi=110)

@@ -1,0 +1,89 @@
+"""`riapc bench --quick`: the document's schema and that every configuration ran (no timed assertion:
+speed is what the bench reports, never what a test checks)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from riapc.control import catalogue
+from riapc.experiments import bench
+from riapc.experiments import bench_setup as setup
+
+
+@pytest.fixture(scope="module")
+def doc():
+    return bench.run_bench(quick=True, cosim=False, sweep=False)
+
+
+@pytest.fixture(scope="module")
+def expected():
+    arms = setup.arm_states(quick=True)
+    cfgs, skipped = setup.configurations(arms, bench.QUICK_HORIZONS)
+    return {c.key for c, _ in cfgs}, {s["config"] for s in skipped}
+
+
+def test_every_configuration_ran_once(doc, expected):
+    keys, skipped = expected
+    got = [r["key"] for r in doc["results"]]
+    assert len(got) == len(set(got))
+    assert set(got) == keys
+    assert {s["config"] for s in doc["skipped"]} == skipped
+    for r in doc["results"]:
+        assert r["steps"] >= 8, r["key"]  # the smallest window (10 steps) minus its start-up step
+        assert 0 < r["median_us"] <= r["p99_us"] <= r["max_us"], r["key"]
+        assert r["first_step_us"] > 0 and r["build_s"] > 0
+        assert math.isfinite(r["gain_rel_err_max"])
+
+
+def test_axes_cover_the_issue(doc):
+    """Every controller, both cores, every QP solver and linearisation of the schema, n_c 1-40, 6/7/9 joints."""
+    rows = doc["results"]
+    assert doc["schema"] == bench.SCHEMA
+    assert doc["axes"]["arms"] == {"puma560": 6, "panda7": 7, "panda": 9}
+    assert {r["n_joints"] for r in rows} == {6, 7, 9}
+    for arm in setup.ARMS:
+        at = [r for r in rows if r["arm"] == arm and r["horizon"] == setup.BASE_HORIZON]
+        assert {r["controller"] for r in at} == set(catalogue.names())
+        assert {r["qp_solver"] for r in at if r["controller"] == "qp_mpc"} == set(setup.choices("qp_solver"))
+        for name in catalogue.names():
+            assert {r["core"] for r in at if r["controller"] == name} == set(catalogue.get(name).cores)
+    lins = {r["linearization"] for r in rows if r["controller"] == "riapc"}
+    refused = {s["config"].split()[-1] for s in doc["skipped"]}
+    assert lins | refused >= set(setup.choices("linearization") or ("state",))
+    puma = [r for r in rows if r["arm"] == "puma560" and r["label"].startswith("riapc native")]
+    assert sorted({r["horizon"] for r in puma}) == sorted(set(bench.QUICK_HORIZONS) | {setup.BASE_HORIZON})
+
+
+def test_ratios_are_of_this_run(doc):
+    by_key = {r["key"]: r for r in doc["results"]}
+    whats = {(x["arm"], x["what"]) for x in doc["ratios"]}
+    for arm in setup.ARMS:
+        assert (arm, "qp_mpc daqp / qp_mpc osqp") in whats
+        assert (arm, "qp_mpc osqp / riapc native state") in whats
+    for x in doc["ratios"]:
+        num, den = by_key[x["numerator"]], by_key[x["denominator"]]
+        assert x["ratio"] == num["median_us"] / den["median_us"]
+        assert num["arm"] == den["arm"] == x["arm"] and num["horizon"] == den["horizon"] == x["horizon"]
+
+
+def test_document_and_figure_are_written(doc, tmp_path):
+    path, png = bench.write_bench(doc, tmp_path)
+    assert json.loads(path.read_text()) == json.loads(json.dumps(doc))
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    text = bench.format_bench(doc)
+    for r in doc["results"]:
+        assert r["label"] in text
+
+
+def test_a_choice_the_settings_refuse_is_listed_not_run(monkeypatch):
+    """The axes come from the schema's choices: a choice ControllerSettings refuses is skipped with its reason."""
+    real = setup.choices
+    monkeypatch.setattr(setup, "choices", lambda name: real(name) + (("no_such_solver",) if name == "qp_solver" else ()))
+    arms = setup.arm_states(("puma560",), quick=True)
+    cfgs, skipped = setup.configurations(arms, (setup.BASE_HORIZON,), ("qp_mpc",))
+    assert {c.label for c, _ in cfgs} == {f"qp_mpc {s}" for s in real("qp_solver")}
+    assert [s["config"] for s in skipped] == ["puma560 n_c=10 qp_mpc no_such_solver"]
+    assert "qp_solver" in skipped[0]["reason"] and "osqp" in skipped[0]["reason"]
