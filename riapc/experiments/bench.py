@@ -227,6 +227,7 @@ def run_bench(
     say = progress or (lambda s: None)
     horizons = tuple(horizons) if horizons else (QUICK_HORIZONS if quick else HORIZONS)
     wall0 = time.perf_counter()
+    machine = _machine()
     say(f"recording the closed-loop states of {', '.join(arms)}")
     arm_map = setup.arm_states(tuple(arms), quick)
     runs, skipped = _build(arm_map, horizons, controllers, quick, say)
@@ -238,7 +239,7 @@ def run_bench(
         if release is not None:
             release()
     doc: dict[str, Any] = {
-        "schema": SCHEMA, "sample_time_s": 0.001, "machine": _machine(), "quick": quick,
+        "schema": SCHEMA, "sample_time_s": 0.001, "machine": machine, "quick": quick,
         "axes": {"horizons": sorted(set(horizons) | {setup.BASE_HORIZON}), "base_horizon": setup.BASE_HORIZON,
                  "arms": {a: arm_map[a].n for a in arms}, "linearizations": list(setup.choices("linearization"))
                  or ["state"], "qp_solvers": list(setup.choices("qp_solver"))},
