@@ -36,6 +36,10 @@ def test_every_configuration_ran_once(doc, expected):
         assert 0 < r["median_us"] <= r["p99_us"] <= r["max_us"], r["key"]
         assert r["first_step_us"] > 0 and r["build_s"] > 0
         assert math.isfinite(r["gain_rel_err_max"])
+        if r["controller"] == "qp_mpc":  # the solver's share of the step, never more than the step
+            assert 0 < r["qp_solver_only"]["median_us"] <= r["median_us"]
+        else:
+            assert r["qp_solver_only"] is None
 
 
 def test_axes_cover_the_issue(doc):
@@ -65,7 +69,8 @@ def test_ratios_are_of_this_run(doc):
         assert (arm, "qp_mpc osqp / riapc native state") in whats
     for x in doc["ratios"]:
         num, den = by_key[x["numerator"]], by_key[x["denominator"]]
-        assert x["ratio"] == num["median_us"] / den["median_us"]
+        top = num["qp_solver_only"]["median_us"] if "solver only" in x["what"] else num["median_us"]
+        assert x["ratio"] == top / den["median_us"]
         assert num["arm"] == den["arm"] == x["arm"] and num["horizon"] == den["horizon"] == x["horizon"]
 
 

@@ -42,6 +42,13 @@ class QPMPCController(ControllerBase):
     Its state is the LQ part of :class:`~riapc.control.state.ControllerState` (linearisation and
     warm LQ gain; g = 1).  The QP warm start is not part of the physics: a restored state re-solves
     from it deterministically for DAQP; OSQP's own warm start is rebuilt.
+
+    Attributes
+    ----------
+    last_solver_s : float
+        Time the QP solver itself took in the last step (both solves when the position rows were
+        dropped) [s]; the rest of a step is building the condensed QP in numpy (``riapc bench``
+        reports both).
     """
 
     name = "qp_mpc"
@@ -65,6 +72,7 @@ class QPMPCController(ControllerBase):
         self._tau_max = np.asarray(settings.tau_max)
         self._dq_max = np.asarray(settings.dq_max)
         self._solver = settings.qp_solver
+        self.last_solver_s = 0.0
 
     def reset(self) -> None:
         """Back to the initial state."""
@@ -167,6 +175,7 @@ class QPMPCController(ControllerBase):
         A_in = np.vstack([np.eye(N * n), Spos])
         lo = np.concatenate([-tm - tf, -dq - qfree])
         hi = np.concatenate([tm - tf, dq - qfree])
+        tic = time.perf_counter()
         U, ok = self._solve(H, f, A_in, lo, hi, soft=False)
         feasible = ok
         if not ok:
@@ -174,6 +183,7 @@ class QPMPCController(ControllerBase):
             if not ok2:
                 U = -(st.K[0] @ x0)
                 U = np.concatenate([np.clip(U, -self._tau_max - tau_n, self._tau_max - tau_n), np.zeros(n * (N - 1))])
+        self.last_solver_s = time.perf_counter() - tic
         u0 = np.clip(U[:n], -self._tau_max - tau_n, self._tau_max - tau_n)  # solver tolerance only
         tau = tau_n + u0
         info = StepInfo(alpha=float("nan"), rho=0.0, feasible=bool(feasible), tau_feedback=u0, tau_robust=np.zeros(n),

@@ -145,7 +145,8 @@ def _build(arms: dict[str, setup.Arm], horizons: tuple[int, ...], controllers: t
         build_s = time.perf_counter() - tic
         start, stop = _window(cfg, arm, quick)
         out.append({"cfg": cfg, "settings": settings, "ctrl": ctrl, "arm": arm, "start": start, "stop": stop,
-                    "times": np.zeros(stop - start), "build_s": build_s, "gain_err": 0.0})
+                    "times": np.zeros(stop - start), "build_s": build_s, "gain_err": 0.0,
+                    "solver": np.zeros(stop - start) if hasattr(ctrl, "last_solver_s") else None})
     return out, skipped
 
 
@@ -169,8 +170,10 @@ def _step_all(runs: list[dict[str, Any]], checks: int, show: bool) -> None:
                     tk, qk, qdk = float(arm.t[k]), arm.q[k], arm.qd[k]
                     tic = perf()
                     ctrl.step(tk, qk, qdk)
-                    r["times"][k - r["start"]] = perf() - tic
                     j = k - r["start"]
+                    r["times"][j] = perf() - tic
+                    if r["solver"] is not None:
+                        r["solver"][j] = ctrl.last_solver_s
                     n = r["stop"] - r["start"]
                     if j == 1 or j % max(1, n // checks) == 0:
                         r["gain_err"] = max(r["gain_err"], _gain_error(ctrl, r["settings"]))
@@ -184,6 +187,10 @@ def _step_all(runs: list[dict[str, Any]], checks: int, show: bool) -> None:
 def _row(r: dict[str, Any]) -> dict[str, Any]:
     cfg, s = r["cfg"], r["settings"]
     us = r["times"][1:] * 1e6  # step 0 solves the DAREs from scratch (start-up)
+    solver = None
+    if r["solver"] is not None:  # qp_mpc: the QP solver's own share of each step
+        sv = r["solver"][1:] * 1e6
+        solver = {"median_us": float(np.median(sv)), "p99_us": float(np.percentile(sv, 99)), "max_us": float(sv.max())}
     return {
         "key": cfg.key, "label": cfg.label, "arm": cfg.arm, "n_joints": r["arm"].n, "controller": cfg.controller,
         "core": cfg.core, "linearization": getattr(s, "linearization", "state"),
@@ -191,6 +198,7 @@ def _row(r: dict[str, Any]) -> dict[str, Any]:
         "horizon": cfg.horizon, "steps": int(us.size), "median_us": float(np.median(us)),
         "p99_us": float(np.percentile(us, 99)), "max_us": float(us.max()), "first_step_us": float(r["times"][0] * 1e6),
         "build_s": r["build_s"], "gain_rel_err_max": r["gain_err"], "precomputation": _precomputation(r["ctrl"]),
+        "qp_solver_only": solver,
     }
 
 
@@ -301,6 +309,10 @@ def _ratios(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
             if r["controller"] == "qp_mpc":
                 add(f"qp_mpc {r['qp_solver']} / riapc native state", r, nat)
                 add(f"qp_mpc {r['qp_solver']} / riapc native reference", r, ref)
+                if r.get("qp_solver_only") and nat is not None:  # the solver alone, as if the QP were built in C
+                    out.append({"what": f"qp_mpc {r['qp_solver']} solver only / riapc native state", "arm": r["arm"],
+                                "horizon": r["horizon"], "numerator": r["key"], "denominator": nat["key"],
+                                "ratio": r["qp_solver_only"]["median_us"] / nat["median_us"]})
         add("qp_mpc daqp / qp_mpc osqp", _find(lm, controller="qp_mpc", qp_solver="daqp"),
             _find(lm, controller="qp_mpc", qp_solver="osqp"))
         for name in catalogue.names():
@@ -371,6 +383,10 @@ def format_bench(doc: dict[str, Any]) -> str:
     for r in sorted(doc["results"], key=lambda r: (list(doc["axes"]["arms"]).index(r["arm"]), r["horizon"], r["key"])):
         lines.append(f"{r['arm']:<8} {r['horizon']:>3} {r['label']:<28} {r['steps']:>5} {r['median_us']:>10.1f} "
                      f"{r['p99_us']:>9.1f} {r['max_us']:>9.1f} {r['gain_rel_err_max']:>8.1e}")
+        if r.get("qp_solver_only"):
+            sv = r["qp_solver_only"]
+            lines.append(f"{'':13}{'of which the QP solver':<28} {'':>5} {sv['median_us']:>10.1f} {sv['p99_us']:>9.1f} "
+                         f"{sv['max_us']:>9.1f}")
         if r.get("precomputation"):
             lines.append(f"{'':13}precomputation: {json.dumps(r['precomputation'], default=str)}")
     lines.append("ratios of medians (same run):")
