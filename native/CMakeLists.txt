@@ -56,6 +56,12 @@ endif()
 
 nanobind_add_module(_native NB_STATIC NOSTRIP python/bindings.cpp)  # symbols kept: readable profiles and backtraces
 target_link_libraries(_native PRIVATE riapc_core)
+# riapc._native.Plant (issue 22): the native plant FMU's plant.cpp, compiled here from the same source
+# (the pythonfmu plant slave steps it).  -ffp-contract=off as in native/fmu: no fused multiply-add,
+# so that its RK4 equals riapc.model.plant.Plant's to the bit (tests/test_native_plant.py).
+target_sources(_native PRIVATE python/plant_bindings.cpp fmu/src/plant.cpp)
+target_include_directories(_native PRIVATE fmu/src)
+set_source_files_properties(python/plant_bindings.cpp fmu/src/plant.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
 target_compile_definitions(_native PRIVATE RIAPC_ARCH="${RIAPC_ARCH}")
 # libpinocchio_default.so (and the Boost it needs) live in site-packages/cmeel.prefix/lib; the
 # module is installed as site-packages/riapc/_native*.so.

@@ -234,6 +234,8 @@ Arr sda(const Mat& A, const Mat& B, const Vec& q, const Vec& r) {
 
 }  // namespace
 
+void riapc_bind_plant(nb::module_& m);  // plant_bindings.cpp: riapc._native.Plant
+
 NB_MODULE(_native, m) {
   m.doc() = "riapc's compiled controller core (C++17, Eigen, Pinocchio); use riapc.control.native";
   nb::exception<riapc::InputError>(m, "InputError", PyExc_ValueError);
@@ -257,6 +259,7 @@ NB_MODULE(_native, m) {
       .def_prop_ro("n", &Core::n)
       .def_prop_ro("g", &Core::g);
   m.def("sda_dare", &sda, "A"_a, "B"_a, "q"_a, "r"_a);
+  riapc_bind_plant(m);
   nb::dict info;
   info["pinocchio"] = PINOCCHIO_VERSION_BUILT;
   info["eigen"] = std::to_string(EIGEN_WORLD_VERSION) + "." + std::to_string(EIGEN_MAJOR_VERSION) + "." +

@@ -188,6 +188,11 @@ class Plant:
         return self.state.tau_applied.copy()
 
     @property
+    def friction(self) -> robots.Friction | None:
+        """The friction table the dynamics subtract (``None``: frictionless)."""
+        return self._friction
+
+    @property
     def saturated(self) -> bool:
         """Whether the last step's input was clipped on any joint."""
         return bool(self.state.saturated)

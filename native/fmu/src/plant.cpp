@@ -37,14 +37,7 @@ bool parse_disturbance_kind(const std::string& s, DisturbanceKind& out) {
   return true;
 }
 
-std::shared_ptr<Model> read_model_file(const std::string& path) {
-  const std::string text = read_file(path);
-  try {
-    return std::make_shared<Model>(riapc::read_model_text(text));
-  } catch (const riapc::ModelFormatError& e) {
-    throw ResourceError("resources/model.txt: " + std::string(e.what()));
-  }
-}
+std::shared_ptr<Model> model_from_text(const std::string& text) { return std::make_shared<Model>(riapc::read_model_text(text)); }
 
 int model_nv(const Model& m) { return m.nv; }
 int model_nq(const Model& m) { return m.nq; }

@@ -58,8 +58,8 @@ struct PlantConfig {
 std::shared_ptr<Model> perturbed(const Model& model, double mass_scale, double length_scale, double payload_mass,
                                  const double payload_offset[3], const PlantConstants& c);
 
-/// Read model.txt into a Model (riapc::read_model_text); throws ResourceError naming the file.
-std::shared_ptr<Model> read_model_file(const std::string& path);
+/// The arm of riapc.control.native.model_text (riapc::read_model_text); throws riapc::ModelFormatError.
+std::shared_ptr<Model> model_from_text(const std::string& text);
 int model_nv(const Model& m);
 int model_nq(const Model& m);
 

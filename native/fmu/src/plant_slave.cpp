@@ -9,6 +9,7 @@
 #include <string>
 
 #include "plant.hpp"
+#include "riapc/model_io.hpp"
 #include "slave.hpp"
 
 namespace riapc_fmu {
@@ -19,6 +20,16 @@ struct PlantResources {
   std::shared_ptr<const Model> model;  // the nominal arm (model.txt)
   PlantConstants constants;
 };
+
+/// Read model.txt into a Model; throws ResourceError naming the file.
+std::shared_ptr<Model> read_model_file(const std::string& path) {
+  const std::string text = read_file(path);
+  try {
+    return model_from_text(text);
+  } catch (const riapc::ModelFormatError& e) {
+    throw ResourceError("resources/model.txt: " + std::string(e.what()));
+  }
+}
 
 std::shared_ptr<const PlantResources> load(const std::string& dir) {
   // Never destroyed (no static destructor to run at exit or dlclose while a host still frees instances).
