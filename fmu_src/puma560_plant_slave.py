@@ -1,5 +1,10 @@
 """PUMA560Plant: the true PUMA-560 (riapc.model.plant.Plant) as an FMI 2.0 Co-Simulation slave.
 
+The plant is stepped by compiled code: :class:`riapc.model.native_plant.NativePlant`, the native
+plant FMU's C++ (RK4 + Pinocchio's ABA) in ``riapc._native``, equal to the numpy ``Plant`` to the
+bit; where ``riapc._native`` is not built, the numpy ``Plant`` itself (as the controller's
+``core = "auto"``).
+
 A thin pythonfmu adapter: its variables are those of the table :data:`riapc.fmi.interfaces.PLANT`
 (registered by :class:`riapc.fmi.slave.TableSlave`, which also makes every FMI call refuse instead of
 raising); here is only what is specific to the plant: build it from the parameters (each table
@@ -30,7 +35,7 @@ from pythonfmu.enums import Fmi2Status
 
 from riapc.fmi import interfaces, slave
 from riapc.fmi import state as fmu_state
-from riapc.model import robots
+from riapc.model import native_plant, robots
 from riapc.model.plant import MAX_STEP, Disturbance, Plant, PlantSettings
 
 API = slave.PythonFmuApi(Real, Integer, Boolean, String, Fmi2Causality, Fmi2Variability, Fmi2Status)
@@ -49,11 +54,14 @@ class PUMA560Plant(slave.TableSlave, Fmi2Slave):
         super().__init__(**kwargs)
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=interfaces.default_stop_time(), step_size=0.001)
         self._register_table(robots.shared("puma560").nv)
-        self._plant: Plant | None = None
+        self._plant: Plant | native_plant.NativePlant | None = None
         self._plant_key: tuple | None = None
+        self._native = native_plant.available()
+        # The output arrays, written in one call by NativePlant.publish (the store's arrays never move).
+        self._outs = tuple(self.value(name) for name in ("q", "qd", "q_true", "qd_true", "tau_applied", "ee_pos"))
 
     # ---------------------------------------------------------------- building
-    def _make(self, p: Mapping[str, Any]) -> Plant:
+    def _make(self, p: Mapping[str, Any]) -> Plant | native_plant.NativePlant:
         """A plant for the parameters ``p`` (raises RobotError / PlantError naming the field)."""
         perturb = {k: (np.array(x, float) if isinstance(x, tuple) else x) for k, x in self._feeds(p, "perturbed").items()}
         model = robots.perturbed(robots.shared("puma560"), **perturb)
@@ -66,11 +74,14 @@ class PUMA560Plant(slave.TableSlave, Fmi2Slave):
                 events.append(Disturbance(time=self._feed(p, f"disturbance[{i}].time"), kind=kind, size=size, duration=duration))
             i += 1
         settings = PlantSettings(**self._feeds(p, "settings"), disturbances=tuple(events))
-        plant = Plant(model, settings, np.array(self._feed(p, "plant.q0"), float), np.array(self._feed(p, "plant.v0"), float))
-        return plant
+        make = native_plant.NativePlant if self._native else Plant
+        return make(model, settings, np.array(self._feed(p, "plant.q0"), float), np.array(self._feed(p, "plant.v0"), float))
 
     def _publish(self) -> None:
         p, v = self._plant, self.value
+        if self._native:
+            v("saturated")[0] = p.publish(*self._outs)
+            return
         q, qd = p.measure()
         v("q")[:] = q
         v("qd")[:] = qd
