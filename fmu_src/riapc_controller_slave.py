@@ -37,6 +37,8 @@ from riapc.fmi import state as fmu_state
 from riapc.model import robots
 
 API = slave.PythonFmuApi(Real, Integer, Boolean, String, Fmi2Causality, Fmi2Variability, Fmi2Status)
+_INPUTS = ("q", "qd")  # with the built-in reference
+_EXTERNAL_INPUTS = ("q", "qd", "q_ref", "qd_ref", "qdd_ref")
 _REFERENCES: dict[float, Any] = {}
 
 
@@ -64,6 +66,7 @@ class RIAPCController(slave.TableSlave, Fmi2Slave):
         self._register_table(robots.shared("puma560").nv)
         self._ctrl: Any = None
         self._ctrl_key: tuple | None = None
+        self._tau_scale, self._rho_scale = self.INTERFACE["tau"].high, self.INTERFACE["rho"].high  # the outputs' table scales
 
     # ---------------------------------------------------------------- building
     def _make(self, p: Mapping[str, Any]) -> Any:
@@ -96,26 +99,33 @@ class RIAPCController(slave.TableSlave, Fmi2Slave):
         hs = c.settings.sample_time
         if not (math.isfinite(h) and abs(h - hs) <= 1e-9 * hs):
             return f"fmi2DoStep: communicationStepSize = {h!r} must equal sample_time = {hs!r} s; step discarded"
-        inputs = ("q", "qd") if c.reference is not None else ("q", "qd", "q_ref", "qd_ref", "qdd_ref")
+        external = c.reference is None
+        inputs = _EXTERNAL_INPUTS if external else _INPUTS
         msg = self._check_inputs(inputs, t)
         if msg is not None:
             return msg
-        v = self.value
-        ref = None if c.reference is not None else (v("q_ref"), v("qd_ref"), v("qdd_ref"))
+        s = self._store
+        ref = (s["q_ref"], s["qd_ref"], s["qdd_ref"]) if external else None
         saved = c.get_state()  # all or nothing: put back whatever a refused step changed
         try:
-            tau, info = c.step(t, v("q"), v("qd"), ref)
+            tau, info = c.step(t, s["q"], s["qd"], ref)
         except Exception as exc:  # noqa: BLE001 - RiccatiError, ControllerInputError, LinAlgError, ...
             c.set_state(saved)
             return f"fmi2DoStep at t = {t}: {exc if isinstance(exc, ValueError) else repr(exc)}; step discarded"
-        msg = self._check_outputs(tau, info, t, inputs)
-        if msg is not None:
-            c.set_state(saved)
-            return msg
-        v("tau")[:] = tau
-        v("alpha")[0] = info.alpha
-        v("rho")[0] = info.rho
-        v("feasible")[0] = bool(info.feasible)
+        # The outputs' checks, hot path: -scale <= x <= scale is False for NaN and +-inf too.
+        tau_l, rho, alpha, scale = tau.tolist(), info.rho, info.alpha, self._tau_scale
+        ok = -self._rho_scale <= rho <= self._rho_scale and 0.0 <= alpha <= 1.0
+        for x in tau_l:
+            ok = ok and -scale <= x <= scale
+        if not ok:
+            msg = self._check_outputs(tau_l, info, t, inputs)
+            if msg is not None:
+                c.set_state(saved)
+                return msg
+        s["tau"][:] = tau_l
+        s["alpha"][0] = alpha
+        s["rho"][0] = rho
+        s["feasible"][0] = bool(info.feasible)
         return None
 
     def _check_outputs(self, tau: Any, info: Any, t: float, inputs: tuple[str, ...]) -> str | None:

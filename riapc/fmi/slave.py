@@ -102,6 +102,10 @@ class TableSlave(StateMixin):
                 self._getters[var.type][vr] = getter
                 if var.type == "Real" and var.causality == "input":
                     self._real_inputs[vr] = (arr, i)
+        # Per-call plans of the hot path, built on first use (the store's arrays never move):
+        # _check_inputs' (array, scale) pairs per name tuple, _get's (array, start, stop) runs per vr tuple.
+        self._input_plans: dict[tuple[str, ...], tuple[tuple[np.ndarray, float | None], ...]] = {}
+        self._get_plans: dict[tuple[str, tuple[int, ...]], tuple[tuple[np.ndarray, int, int], ...]] = {}
         self._phase = "instantiated"
         self._start_time = 0.0
         self._init_error: str | None = "fmi2ExitInitializationMode has not succeeded"
@@ -157,8 +161,29 @@ class TableSlave(StateMixin):
         """``{feed key: value}`` of the parameters whose ``feeds`` start with ``prefix + "."`` (enumerations by item name)."""
         return {v.feeds[len(prefix) + 1:]: self._word(v, p[v.name]) for v in self.INTERFACE.select("parameter", prefix + ".")}
 
-    def _check_inputs(self, names: Sequence[str], t: float) -> str | None:
-        """The first non-finite input, or one past its table scale, as a message naming it."""
+    def _check_inputs(self, names: tuple[str, ...], t: float) -> str | None:
+        """The first non-finite input, or one past its table scale, as a message naming it.
+
+        The hot path compares each value with its scale once (``-high <= x <= high`` is False for
+        NaN and +-inf too); only a failing input goes through the naming loop below.
+        """
+        plan = self._input_plans.get(names)
+        if plan is None:
+            plan = tuple((self._store[name], self.INTERFACE[name].high) for name in names)
+            self._input_plans[names] = plan
+        for arr, high in plan:
+            if high is None:
+                for x in arr.tolist():
+                    if not math.isfinite(x):
+                        return self._input_message(names, t)
+            else:
+                for x in arr.tolist():
+                    if not -high <= x <= high:
+                        return self._input_message(names, t)
+        return None
+
+    def _input_message(self, names: Sequence[str], t: float) -> str | None:
+        """The message of :meth:`_check_inputs` (the first failing input, in table order), None if none fails."""
         for name in names:
             var = self.INTERFACE[name]
             for i, x in enumerate(self._store[name]):
@@ -183,7 +208,37 @@ class TableSlave(StateMixin):
     def _refuse(self, call: str, vr: Any, why: str) -> None:
         self._log(f"{call}: value reference {vr!r} refused ({why}); nothing was changed")
 
+    def _get_plan(self, type_: str, vrs: tuple[int, ...]) -> tuple[tuple[np.ndarray, int, int], ...] | None:
+        """``vrs`` as runs ``(array, start, stop)`` of consecutive elements (None: not all of ``type_``)."""
+        runs: list[list[Any]] = []
+        for vr in vrs:
+            if not (type(vr) is int and 0 <= vr < len(self._spec)):
+                return None
+            _, var, arr, i = self._spec[vr]
+            if var.type != type_:
+                return None
+            if runs and runs[-1][0] is arr and runs[-1][2] == i:
+                runs[-1][2] = i + 1
+            else:
+                runs.append([arr, i, i + 1])
+        return tuple((a, i, j) for a, i, j in runs)
+
     def _get(self, type_: str, vrs: Sequence[int]) -> list[Any]:
+        if type_ != "String":  # the hot path: the same vrs every step, read as whole runs (tolist: Python floats, ints, bools)
+            try:
+                key = (type_, tuple(vrs))
+                plan = self._get_plans.get(key)
+                if plan is None and len(self._get_plans) < 64:
+                    plan = self._get_plan(type_, key[1])
+                    if plan is not None:
+                        self._get_plans[key] = plan
+                if plan is not None:
+                    out: list[Any] = []
+                    for arr, i, j in plan:
+                        out += arr[i:j].tolist()
+                    return out
+            except Exception:  # noqa: BLE001 - anything odd: the paths below
+                pass
         getters = self._getters[type_]
         try:
             return [getters[vr]() for vr in vrs]
