@@ -83,10 +83,51 @@ std::vector<double> copy_vec(nb::handle obj, const char* name) {
   return std::vector<double>(v.data(), v.data() + v.shape(0));
 }
 
+// ---------------------------------------------------------------- the "reference" table <-> numpy
+std::shared_ptr<const riapc::Schedule> table_in(nb::object d, const std::shared_ptr<riapc::Reference>& ref) {
+  if (d.is_none()) return nullptr;
+  auto t = std::make_shared<riapc::Schedule>();
+  t->n_samples = ref ? ref->n_samples : 0;
+  t->n = ref ? ref->n : 0;
+  const auto take = [&](const char* name, std::vector<double>& out) {
+    const nb::ndarray<const double, nb::c_contig, nb::device::cpu> a = nb::cast<nb::ndarray<const double, nb::c_contig, nb::device::cpu>>(d[name]);
+    out.assign(a.data(), a.data() + a.size());
+    return a;
+  };
+  const auto K = take("K", t->K);
+  take("A", t->A);
+  take("B", t->B);
+  take("residual", t->residual);
+  std::vector<double> flagged;
+  take("flagged", flagged);
+  t->flagged.assign(flagged.begin(), flagged.end());
+  t->g = K.ndim() == 4 ? static_cast<int>(K.shape(1)) : 0;
+  t->has_P = nb::cast<nb::dict>(d).contains("P");
+  if (t->has_P) take("P", t->P);
+  return t;
+}
+
+nb::object table_out(const std::shared_ptr<const riapc::Schedule>& t) {
+  if (!t) return nb::none();
+  const size_t N = static_cast<size_t>(t->n_samples), n = static_cast<size_t>(t->n), g = static_cast<size_t>(t->g);
+  nb::dict d;
+  d["A"] = array(t->A.data(), {N, 2 * n, 2 * n});
+  d["B"] = array(t->B.data(), {N, 2 * n, n});
+  d["K"] = array(t->K.data(), {N, g, n, 2 * n});
+  if (t->has_P) d["P"] = array(t->P.data(), {N, 2 * n, 2 * n});
+  d["residual"] = array(t->residual.data(), {N});
+  const std::vector<double> flagged(t->flagged.begin(), t->flagged.end());
+  d["flagged"] = array(flagged.data(), {N});
+  d["seconds"] = t->seconds;
+  d["threads"] = t->threads;
+  d["bytes"] = t->bytes();
+  return d;
+}
+
 class Core {
  public:
   Core(const std::string& model_text, const std::string& kind, const std::string& settings_text,
-       nb::object ref_q, nb::object ref_qd, nb::object ref_tau, double t0) {
+       nb::object ref_q, nb::object ref_qd, nb::object ref_tau, double t0, nb::object table, int threads) {
     const riapc::Settings s = riapc::read_settings_text(settings_text);
     auto lin = riapc::Linearizer::from_text(model_text, s.sample_time, s.discretization);
     std::shared_ptr<riapc::Reference> ref;
@@ -106,7 +147,7 @@ class Core {
       ref->qd.assign(qd.data(), qd.data() + count);
       ref->tau.assign(tau.data(), tau.data() + count);
     }
-    core_ = riapc::make_controller(riapc::parse_kind(kind), lin, s, ref);
+    core_ = riapc::make_controller(riapc::parse_kind(kind), lin, s, ref, table_in(table, ref), threads);
     lin_ = lin;
     n_ = core_->n();
   }
@@ -214,6 +255,10 @@ class Core {
   int n() const { return n_; }
   int g() const { return core_->gains(); }
 
+  // linearization = "reference": the table in use as numpy arrays (riapc/control/schedule.py
+  // Schedule.arrays()), its wall time and thread count; None with "state".
+  nb::object table() const { return table_out(core_->schedule()); }
+
  private:
   std::unique_ptr<riapc::Controller> core_;
   std::shared_ptr<riapc::Linearizer> lin_;
@@ -245,9 +290,9 @@ NB_MODULE(_native, m) {
 
   nb::class_<Core>(m, "Core")
       .def(nb::init<const std::string&, const std::string&, const std::string&, nb::object, nb::object, nb::object,
-                    double>(),
+                    double, nb::object, int>(),
            "model_text"_a, "kind"_a, "settings_text"_a, "ref_q"_a.none(), "ref_qd"_a.none(), "ref_tau"_a.none(),
-           "t0"_a)
+           "t0"_a, "table"_a.none() = nb::none(), "threads"_a = 0)
       .def("step", &Core::step, "t"_a, "q"_a.noconvert(), "qd"_a.noconvert())
       .def("step_sample", &Core::step_sample, "k"_a, "q"_a.noconvert(), "qd"_a.noconvert())
       .def("step_external", &Core::step_external, "q"_a.noconvert(), "qd"_a.noconvert(), "q_ref"_a.noconvert(),
@@ -256,6 +301,7 @@ NB_MODULE(_native, m) {
       .def("get_state", &Core::get_state)
       .def("set_state", &Core::set_state)
       .def("linearize", &Core::linearize)
+      .def("table", &Core::table)
       .def_prop_ro("n", &Core::n)
       .def_prop_ro("g", &Core::g);
   m.def("sda_dare", &sda, "A"_a, "B"_a, "q"_a, "r"_a);

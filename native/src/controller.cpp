@@ -23,11 +23,12 @@ long Reference::sample(double t) const {
 std::vector<int> fixed_sizes() { return {6}; }
 
 std::unique_ptr<Controller> make_controller(Kind kind, std::shared_ptr<Linearizer> lin, const Settings& s,
-                                            std::shared_ptr<const Reference> ref) {
+                                            std::shared_ptr<const Reference> ref, std::shared_ptr<const Schedule> table,
+                                            int threads) {
   if (!lin) throw SettingsFormatError("model: no linearizer");
   switch (lin->nv()) {
-    case 6: return impl::make6(kind, std::move(lin), s, std::move(ref));
-    default: return impl::make_dynamic(kind, std::move(lin), s, std::move(ref));
+    case 6: return impl::make6(kind, std::move(lin), s, std::move(ref), std::move(table), threads);
+    default: return impl::make_dynamic(kind, std::move(lin), s, std::move(ref), std::move(table), threads);
   }
 }
 

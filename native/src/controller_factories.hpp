@@ -7,8 +7,9 @@
 
 namespace riapc {
 namespace impl {
-std::unique_ptr<Controller> make6(Kind, std::shared_ptr<Linearizer>, const Settings&, std::shared_ptr<const Reference>);
+std::unique_ptr<Controller> make6(Kind, std::shared_ptr<Linearizer>, const Settings&, std::shared_ptr<const Reference>,
+                                  std::shared_ptr<const Schedule>, int threads);
 std::unique_ptr<Controller> make_dynamic(Kind, std::shared_ptr<Linearizer>, const Settings&,
-                                         std::shared_ptr<const Reference>);
+                                         std::shared_ptr<const Reference>, std::shared_ptr<const Schedule>, int threads);
 }  // namespace impl
 }  // namespace riapc

@@ -64,17 +64,22 @@ class ControllerImpl final : public Controller {
   using VU = typename D::VU;
 
  public:
-  ControllerImpl(Kind kind, std::shared_ptr<Linearizer> lin, const Settings& s, std::shared_ptr<const Reference> ref)
-      : kind_(kind), s_(s), lin_(std::move(lin)), ref_(std::move(ref)), n_(lin_->nv()), nx_(2 * n_) {
+  ControllerImpl(Kind kind, std::shared_ptr<Linearizer> lin, const Settings& s, std::shared_ptr<const Reference> ref,
+                 std::shared_ptr<const Schedule> table = nullptr)
+      : kind_(kind), s_(s), lin_(std::move(lin)), ref_(std::move(ref)), table_(std::move(table)), n_(lin_->nv()),
+        nx_(2 * n_) {
     s_.validate();
     if (s_.n() != n_)
       throw SettingsFormatError("tau_max: settings are sized for " + std::to_string(s_.n()) +
                                 " joints but the model has " + std::to_string(n_));
     if (lin_->nq() != n_) throw SettingsFormatError("model: nq != nv (continuous joints) is not supported");
     if (ref_ && ref_->n != n_) throw SettingsFormatError("reference: has another joint count than the model");
+    if (s_.linearization_reference != static_cast<bool>(table_))
+      throw SettingsFormatError("linearization: 'reference' needs its table (make_controller computes it)");
     interpolate_ = kind == Kind::iapc || kind == Kind::riapc;
     use_robust_ = kind == Kind::lq_robust || kind == Kind::riapc;
     g_ = interpolate_ ? 2 : 1;
+    if (table_) check_table(*table_);
     nc_ = s_.horizon;
     J_ = nc_ + 1;
     const Eigen::Map<const Eigen::VectorXd> V(s_.state_weight.data(), nx_);
@@ -169,6 +174,22 @@ class ControllerImpl final : public Controller {
     flagged_updates_ = 0;
   }
 
+  std::shared_ptr<const Schedule> schedule() const override { return table_; }
+
+  // One row of a "reference" table (schedule_impl.hpp): this controller's own gain update
+  // (update_model, the bounded step) at the reference sample (q, v, tau), written into row k.  The
+  // caller resets the controller at each chunk's first sample (the exact DARE there).
+  void table_row(const double* q, const double* v, const double* tau, Schedule& t, long k) {
+    const GainReport rep = update_model(q, v, tau);
+    const long nx2 = static_cast<long>(nx_) * nx_, nxu = static_cast<long>(nx_) * n_;
+    to_rowmajor(A_, t.A.data() + k * nx2);
+    to_rowmajor(B_, t.B.data() + k * nxu);
+    for (int i = 0; i < g_; ++i) to_rowmajor(K_[i], t.K.data() + (k * g_ + i) * nxu);
+    if (t.has_P) to_rowmajor(P_[0], t.P.data() + k * nx2);
+    t.residual[k] = rep.residual;
+    t.flagged[k] = rep.flagged ? 1 : 0;
+  }
+
   State get_state() const override {
     State st;
     st.steps = steps_;
@@ -249,11 +270,15 @@ class ControllerImpl final : public Controller {
         window = tau_window_.data();
       }
     }
+    k_ = k;
     run(q, qd, r.q.data() + k * n_, r.qd.data() + k * n_, tau_n, window, stride, out);
   }
 
   void step_external(const double* q, const double* qd, const double* q_ref, const double* qd_ref,
                      const double* qdd_ref, StepResult& out) override {
+    if (table_)
+      throw InputError("ref: linearization = 'reference' reads its gains along the built-in reference; an external "
+                       "reference sample needs linearization = 'state'");
     check_finite(q, n_, "q");
     check_finite(qd, n_, "qd");
     check_finite(q_ref, n_, "q_ref");
@@ -395,6 +420,40 @@ class ControllerImpl final : public Controller {
     return {exact, iterations, worst, flagged};
   }
 
+  void check_table(const Schedule& t) const {
+    const auto rows = static_cast<std::size_t>(t.n_samples);
+    const auto nx = static_cast<std::size_t>(nx_), n = static_cast<std::size_t>(n_), g = static_cast<std::size_t>(g_);
+    const bool keep_P = s_.robust_surface_riccati;
+    if (!ref_ || t.n_samples != ref_->n_samples || t.n != n_ || t.g != g_ || t.has_P != keep_P ||
+        t.A.size() != rows * nx * nx || t.B.size() != rows * nx * n || t.K.size() != rows * g * n * nx ||
+        t.P.size() != (keep_P ? rows * nx * nx : 0) || t.residual.size() != rows || t.flagged.size() != rows)
+      throw SettingsFormatError("linearization: the table does not fit this controller and reference");
+    for (const std::vector<double>* v : {&t.A, &t.B, &t.K, &t.P})
+      for (double x : *v)
+        if (!std::isfinite(x)) throw SettingsFormatError("linearization: the table has a non-finite entry");
+  }
+
+  // base.py _read_row: row k into A, B, K (and P_LQ when kept), Phi_i = A - B K_i (the update's own
+  // expression: closed_loop), the row's residual and flag.  Copies only, no allocation.
+  GainReport read_row(long k) {
+    using RX = Eigen::Matrix<double, D::NX, D::NX, Eigen::RowMajor>;
+    using RXU = Eigen::Matrix<double, D::NX, N, (N == 1 ? Eigen::ColMajor : Eigen::RowMajor)>;
+    using RUX = Eigen::Matrix<double, N, D::NX, Eigen::RowMajor>;
+    const Schedule& t = *table_;
+    const long nx2 = static_cast<long>(nx_) * nx_, nxu = static_cast<long>(nx_) * n_;
+    A_ = Eigen::Map<const RX>(t.A.data() + k * nx2, nx_, nx_);
+    B_ = Eigen::Map<const RXU>(t.B.data() + k * nxu, nx_, n_);
+    for (int i = 0; i < g_; ++i) {
+      K_[i] = Eigen::Map<const RUX>(t.K.data() + (k * g_ + i) * nxu, n_, nx_);
+      closed_loop(i);
+    }
+    if (t.has_P) P_[0] = Eigen::Map<const RX>(t.P.data() + k * nx2, nx_, nx_);
+    gain_residual_ = t.residual[k];
+    gain_flagged_ = t.flagged[k] != 0;
+    flagged_updates_ += gain_flagged_ ? 1 : 0;
+    return {false, 0, gain_residual_, gain_flagged_};
+  }
+
   // controllers.py Controller.step, steps 1-8 after the reference sample.
   void run(const double* q, const double* qd, const double* q_n, const double* v_n, const double* tau_n,
            const double* tau_future, int tau_stride, StepResult& out) {
@@ -405,8 +464,10 @@ class ControllerImpl final : public Controller {
       x_[n + i] = qd[i] - v_n[i];
     }
     // base.py _update_gains: every relinearize_every steps; otherwise the held gains' report.
+    // linearization = "reference": row k of the table (base.py _read_row), every step.
     GainReport gains{false, 0, gain_residual_, gain_flagged_};
-    if (steps_ % s_.relinearize_every == 0) gains = update_model(q, qd, tau_n);
+    if (table_) gains = read_row(k_);
+    else if (steps_ % s_.relinearize_every == 0) gains = update_model(q, qd, tau_n);
 
     // Predictions Phi^j x~ for both gains, j = 0..n_c (eqs. 9-10), and u_j = K Phi^j x~.
     // Without the LP only j = 0 is used (numpy computes the rest and drops it).
@@ -503,6 +564,8 @@ class ControllerImpl final : public Controller {
   Settings s_;
   std::shared_ptr<Linearizer> lin_;
   std::shared_ptr<const Reference> ref_;
+  std::shared_ptr<const Schedule> table_;
+  long k_ = 0;  // the reference sample of this step (step_sample)
   int n_, nx_, g_ = 1, nc_ = 1, J_ = 2;
   bool interpolate_ = false, use_robust_ = false;
   VX qd_[2];  // diag(Q_k)
@@ -535,10 +598,26 @@ class ControllerImpl final : public Controller {
 };
 
 
+}  // namespace impl
+}  // namespace riapc
+
+#include "schedule_impl.hpp"
+
+namespace riapc {
+namespace impl {
+
 template <int N>
 std::unique_ptr<Controller> make(Kind kind, std::shared_ptr<Linearizer> lin, const Settings& s,
-                                 std::shared_ptr<const Reference> ref) {
-  return std::make_unique<ControllerImpl<N>>(kind, std::move(lin), s, std::move(ref));
+                                 std::shared_ptr<const Reference> ref, std::shared_ptr<const Schedule> table,
+                                 int threads) {
+  if (s.linearization_reference && !table) {
+    if (!ref)
+      throw SettingsFormatError("linearization: 'reference' linearises along the built-in reference; a controller "
+                                "without one (external reference samples) needs linearization = 'state'");
+    table = compute_schedule<N>(kind, *lin, s, *ref, threads);
+  }
+  if (!s.linearization_reference) table = nullptr;
+  return std::make_unique<ControllerImpl<N>>(kind, std::move(lin), s, std::move(ref), std::move(table));
 }
 
 }  // namespace impl

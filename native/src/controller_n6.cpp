@@ -4,8 +4,9 @@
 namespace riapc {
 namespace impl {
 std::unique_ptr<Controller> make6(Kind kind, std::shared_ptr<Linearizer> lin, const Settings& s,
-                                  std::shared_ptr<const Reference> ref) {
-  return make<6>(kind, std::move(lin), s, std::move(ref));
+                                  std::shared_ptr<const Reference> ref, std::shared_ptr<const Schedule> table,
+                                  int threads) {
+  return make<6>(kind, std::move(lin), s, std::move(ref), std::move(table), threads);
 }
 }  // namespace impl
 }  // namespace riapc

@@ -124,6 +124,7 @@ Settings read_settings_text(const std::string& text) {
       else if (key == "rho_sensitivity") s.rho_per_second = !pick("per_second", "discrete");
       else if (key == "rho_cost_torque") s.rho_cost_feedback = !pick("feedback", "robust");
       else if (key == "discretization") s.discretization = pick("euler", "zoh") ? Discretization::zoh : Discretization::euler;
+      else if (key == "linearization") s.linearization_reference = pick("state", "reference");
       else if (key == "qp_solver") { /* the QP-MPC baseline's: not used by this core */ }
       else if (key == "interpolation") {
         // The LP of this core is the paper's LM interpolation; lt, lmt and lmt_qp are the numpy core's.

@@ -14,6 +14,7 @@ from typing import Any, Protocol
 import numpy as np
 import pinocchio as pin
 
+from riapc.control import schedule
 from riapc.control.blas import one_blas_thread
 from riapc.control.gains import GainReport, GainUpdater
 from riapc.control.settings import ControllerSettings, SettingsError
@@ -72,6 +73,10 @@ class ControllerBase:
     """
 
     name: str = ""
+    #: The controller reads P_LQ (qp_mpc's terminal cost): a "reference" table keeps it.
+    _needs_P: bool = False
+    #: The numpy step reads the "reference" table computed here (the native core computes its own).
+    _tabulates: bool = True
 
     @classmethod
     def build(cls, name: str, model: pin.Model, reference: ReferenceLike | None,
@@ -99,6 +104,13 @@ class ControllerBase:
         self.n = n
         self._g = g
         self._gains = GainUpdater(model, settings, g)
+        # linearization = "reference": the table along the reference, computed (or read from the
+        # cache) once; the step reads row k (riapc.control.schedule).
+        self._schedule = None
+        if settings.linearization == "reference" and self._tabulates:
+            keep_P = self._needs_P or settings.robust_surface == "riccati"
+            self._schedule = schedule.table(model, reference, settings, g, keep_P)
+        self._k = 0
         self.state = ControllerState()
         self.reset()
 
@@ -177,11 +189,29 @@ class ControllerBase:
 
     def _update_gains(self, q: np.ndarray, v: np.ndarray, tau_n: np.ndarray) -> GainReport:
         """:meth:`update_model` every ``relinearize_every`` steps; otherwise the held gains' report
-        (0 iterations, their residual and flag)."""
+        (0 iterations, their residual and flag).  With ``linearization = "reference"``: row k of the
+        table (k = the reference sample of this step, :meth:`_window`) every step."""
         st = self.state
+        if self._schedule is not None:
+            return self._read_row(self._k)
         if st.steps % self.settings.relinearize_every == 0:
             return self.update_model(q, v, tau_n)
         return GainReport(False, 0, st.gain_residual, st.gain_flagged)
+
+    def _read_row(self, k: int) -> GainReport:
+        """Row k of the "reference" table into the state (A, B, K; P_LQ when kept) and Phi = A - B K
+        (the update's own expression)."""
+        sc, st = self._schedule, self.state
+        st.A[:] = sc.A[k]
+        st.B[:] = sc.B[k]
+        st.K[:] = sc.K[k]
+        if sc.P is not None:
+            st.P[0] = sc.P[k]
+        np.subtract(st.A, st.B @ st.K, out=self._Phi)
+        res, flagged = float(sc.residual[k]), bool(sc.flagged[k])
+        st.gain_residual, st.gain_flagged = res, flagged
+        st.flagged_updates += flagged
+        return GainReport(False, 0, res, flagged)
 
     @property
     def gains(self) -> tuple[np.ndarray, np.ndarray | None]:
@@ -231,7 +261,7 @@ class ControllerBase:
         if ref is None:
             if self.reference is None:
                 raise ControllerInputError("ref: this controller has no built-in reference; pass ref=(q, qd, qdd)")
-            k = self._sample(t)
+            k = self._k = self._sample(t)
             q_n, v_n = self.reference.q[k], self.reference.qd[k]
             tau_n = self.reference.tau[k]
             if not self.settings.lookahead:
@@ -240,6 +270,9 @@ class ControllerBase:
             if tau_future.shape[0] < length:
                 tau_future = np.concatenate([tau_future, np.repeat(tau_future[-1:], length - tau_future.shape[0], 0)])
             return q_n, v_n, tau_n, tau_future
+        if self._schedule is not None:
+            raise ControllerInputError("ref: linearization = 'reference' reads its gains along the built-in reference; "
+                                       "an external reference sample needs linearization = 'state'")
         if len(ref) != 3:
             raise ControllerInputError("ref: expected (q_ref, qd_ref, qdd_ref)")
         q_n = self._check(ref[0], "q_ref", (n,))

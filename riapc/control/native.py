@@ -28,7 +28,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import pinocchio as pin
 
-from riapc.control import catalogue
+from riapc.control import catalogue, schedule
 from riapc.control.base import ControllerBase, ExternalSample, ReferenceLike
 from riapc.control.native_text import model_text, settings_text  # re-exported (the core's text forms)
 from riapc.control.settings import ControllerSettings, SettingsError
@@ -62,6 +62,21 @@ except ImportError as _exc:
     _IMPORT_ERROR: ImportError | None = None if _native is not None else _exc
 else:
     _IMPORT_ERROR = None
+
+
+#: Threads that compute a "reference" table (0: one per hardware thread; the table does not depend on it).
+_THREADS = 0
+
+
+def _extension_digest() -> str | None:
+    """SHA-256 of the compiled core (the code of its "reference" tables), None when it cannot be read."""
+    import hashlib
+
+    path = getattr(_native, "__file__", None)
+    try:
+        return hashlib.sha256(open(path, "rb").read()).hexdigest() if path else None
+    except OSError:
+        return None
 
 
 class NativeCoreError(SettingsError):
@@ -133,6 +148,8 @@ class NativeController(ControllerBase):
     continues to the bit; a state from the numpy core is accepted too (same fields and meaning).
     """
 
+    _tabulates = False  # the core computes (or is given) its own "reference" table
+
     def __init__(
         self, name: str, model: pin.Model, reference: ReferenceLike | None, settings: ControllerSettings
     ) -> None:
@@ -146,15 +163,20 @@ class NativeController(ControllerBase):
         self.use_robust = entry.robust
         self._core = None
         super().__init__(model, reference, settings, 2 if self.interpolate else 1)
+        table, key = None, None
+        if settings.linearization == "reference":  # the C++ table through the user cache (schedule.native_table)
+            table, key = schedule.native_lookup(model, reference, settings, self._g, _extension_digest())
         t0 = 0.0
         ref_arrays: tuple[Any, Any, Any] = (None, None, None)
         if reference is not None:
             t0 = float(reference.t[0]) if hasattr(reference, "t") else 0.0
             ref_arrays = tuple(np.ascontiguousarray(a, dtype=float) for a in (reference.q, reference.qd, reference.tau))
         try:
-            self._core = nat.Core(model_text(model), name, settings_text(settings), *ref_arrays, t0)
-        except (nat.ModelFormatError, nat.SettingsFormatError) as exc:
+            self._core = nat.Core(model_text(model), name, settings_text(settings), *ref_arrays, t0, table, _THREADS)
+        except (nat.ModelFormatError, nat.SettingsFormatError, nat.RiccatiError) as exc:
             raise _translate(exc) from None
+        if key is not None and table is None:
+            schedule.native_store(key, self._core.table())
         _LIVE.add(self)
         # The core samples the reference itself when the reference's index(t) is the nearest-sample
         # rule it implements (riapc.model.reference.Reference.index); otherwise Python indexes.
@@ -170,6 +192,11 @@ class NativeController(ControllerBase):
             if reference.index(t) != min(max(k, 0), last):
                 return False
         return True
+
+    def table(self) -> dict[str, Any] | None:
+        """The core's "reference" table (:meth:`riapc.control.schedule.Schedule.arrays` plus ``seconds``,
+        ``threads``, ``bytes``), or None with ``linearization = "state"``."""
+        return self._core.table()
 
     def release(self) -> None:
         """Destroy the C++ core now (done for every live controller at interpreter exit); unusable after."""

@@ -52,6 +52,7 @@ class QPMPCController(ControllerBase):
     """
 
     name = "qp_mpc"
+    _needs_P = True  # the terminal cost P_LQ (a "reference" table keeps it)
 
     @classmethod
     def build(cls, name: str, model: pin.Model, reference: ReferenceLike | None,

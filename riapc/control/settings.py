@@ -146,6 +146,13 @@ class ControllerSettings:
         "lambda_T; lmt_qp = the same rows, weights minimising the cost (1) (slower). Not lm: the numpy core only; "
         "lq, lq_robust and qp_mpc have no interpolation and ignore it.", choices=("lm", "lt", "lmt", "lmt_qp"),
         native=("lm",), fmu=True)
+    linearization: str = setting(
+        "state", "Where the linear model (7) and the gains come from: state = linearised at the measured state every "
+        "relinearize_every steps (the paper's section 4.2); reference = along the built-in reference before the run "
+        "(section 4.1's 'desired trajectory'): A_k, B_k, K_LQ,k, K_ML,k tabulated per reference sample (cached on "
+        "disk) and read at the step's sample k, so every step costs the same (riapc.control.schedule, "
+        "docs/linearization.md). reference needs the built-in reference (not reference_source = 1) and ignores "
+        "relinearize_every.", choices=("state", "reference"), fmu=True)
 
     def __post_init__(self) -> None:
         fields.check(self)  # every field against its schema (type, range, choices), normalised

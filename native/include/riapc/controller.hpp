@@ -69,6 +69,25 @@ struct State {
   long flagged_updates = 0;
 };
 
+/// linearization = "reference" (riapc/control/schedule.py): the discrete model and the gains at
+/// every reference sample, computed before the run; row k of each array, row-major:
+/// A (N, 2n, 2n), B (N, 2n, n), K (N, g, n, 2n), P (N, 2n, 2n) [the LQ solution, only with the
+/// riccati sliding surface], residual (N), flagged (N).
+struct Schedule {
+  /// Samples per chunk: fixed boundaries, each chunk starting with the exact DARE (schedule.py CHUNK).
+  static constexpr long kChunk = 256;
+  long n_samples = 0;
+  int n = 0, g = 1;
+  bool has_P = false;
+  std::vector<double> A, B, K, P, residual;
+  std::vector<unsigned char> flagged;
+  double seconds = 0.0;  // wall time of the computation [s] (0 for a table given from outside)
+  int threads = 0;       // threads that computed it
+  std::size_t bytes() const {
+    return sizeof(double) * (A.size() + B.size() + K.size() + P.size() + residual.size()) + flagged.size();
+  }
+};
+
 class Controller {
  public:
   virtual ~Controller() = default;
@@ -89,6 +108,8 @@ class Controller {
   /// torque is RNEA on the controller's model, used for every j.
   virtual void step_external(const double* q, const double* qd, const double* q_ref, const double* qd_ref,
                              const double* qdd_ref, StepResult& out) = 0;
+  /// The "reference" table in use (null with linearization = "state").
+  virtual std::shared_ptr<const Schedule> schedule() const = 0;
   virtual State get_state() const = 0;
   /// Throws InputError when the state belongs to a controller of another kind or size.
   virtual void set_state(const State& s) = 0;
@@ -96,8 +117,12 @@ class Controller {
 
 /// A controller on a shared linearizer (the model), settings and optional built-in reference.
 /// Picks a fixed-size instantiation for the common joint counts, a dynamic one otherwise.
+/// With settings.linearization_reference the table is ``table`` (checked against the reference and
+/// the controller's sizes) or, when null, computed along the reference on ``threads`` threads (0: one
+/// per hardware thread); the result does not depend on the thread count (fixed chunks).
 std::unique_ptr<Controller> make_controller(Kind kind, std::shared_ptr<Linearizer> linearizer,
-                                            const Settings& settings, std::shared_ptr<const Reference> reference);
+                                            const Settings& settings, std::shared_ptr<const Reference> reference,
+                                            std::shared_ptr<const Schedule> table = nullptr, int threads = 0);
 
 /// The joint counts with a fixed-size (stack, unrolled) instantiation.
 std::vector<int> fixed_sizes();
