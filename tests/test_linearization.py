@@ -124,6 +124,9 @@ def test_cache_hit_is_the_table_to_the_bit(puma, ref, cache_dir):
     files = sorted((cache_dir / schedule.KIND).glob("*.bin"))
     assert len(files) == 1
     hit = schedule.table(puma, ref, s, 2)
+    c = make_controller("riapc", puma, ref, s)
+    assert c.precomputation()["cached"] and c.precomputation()["bytes"] == first.nbytes
+    assert make_controller("riapc", puma, ref, s.replace(linearization="state")).precomputation() is None
     for a, b in zip(first.arrays().values(), hit.arrays().values()):
         assert np.array_equal(a, b)
     raw = bytearray(files[0].read_bytes())
@@ -230,6 +233,8 @@ def test_native_cache_hit_and_refusals(puma, ref, cache_dir):
     second = NativeController("riapc", puma, ref, s)
     t2 = second.table()
     assert t2["seconds"] == 0.0  # given from the cache, not computed
+    assert (first.precomputation()["cached"], second.precomputation()["cached"]) == (False, True)
+    assert first.precomputation()["bytes"] == t1["bytes"] and first.precomputation()["steps"] == 600
     for name in ("A", "B", "K", "residual", "flagged"):
         assert np.array_equal(t1[name], t2[name])
     q, qd = ref.q[10] + 0.01, ref.qd[10]

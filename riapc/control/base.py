@@ -107,9 +107,14 @@ class ControllerBase:
         # linearization = "reference": the table along the reference, computed (or read from the
         # cache) once; the step reads row k (riapc.control.schedule).
         self._schedule = None
+        self._precomputation: dict[str, Any] | None = None
         if settings.linearization == "reference" and self._tabulates:
             keep_P = self._needs_P or settings.robust_surface == "riccati"
-            self._schedule = schedule.table(model, reference, settings, g, keep_P)
+            tic = time.perf_counter()
+            self._schedule, cached = schedule.table(model, reference, settings, g, keep_P, with_hit=True)
+            N = len(self._schedule.residual)
+            self._precomputation = {"seconds": time.perf_counter() - tic, "threads": 1, "cached": cached, "steps": N,
+                                    "bytes": self._schedule.nbytes, "bytes_per_step": self._schedule.nbytes / N}
         self._k = 0
         self.state = ControllerState()
         self.reset()
@@ -212,6 +217,11 @@ class ControllerBase:
         st.gain_residual, st.gain_flagged = res, flagged
         st.flagged_updates += flagged
         return GainReport(False, 0, res, flagged)
+
+    def precomputation(self) -> dict[str, Any] | None:
+        """The "reference" table's cost: wall ``seconds`` (computed, or read from the cache: ``cached``),
+        ``threads``, ``steps`` (rows), ``bytes`` and ``bytes_per_step``; None with "state"."""
+        return None if self._precomputation is None else dict(self._precomputation)
 
     @property
     def gains(self) -> tuple[np.ndarray, np.ndarray | None]:

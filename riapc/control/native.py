@@ -164,7 +164,8 @@ class NativeController(ControllerBase):
         self._core = None
         super().__init__(model, reference, settings, 2 if self.interpolate else 1)
         table, key = None, None
-        if settings.linearization == "reference":  # the C++ table through the user cache (schedule.native_table)
+        tic = time.perf_counter()
+        if settings.linearization == "reference":  # the C++ table through the user cache (schedule.native_lookup)
             table, key = schedule.native_lookup(model, reference, settings, self._g, _extension_digest())
         t0 = 0.0
         ref_arrays: tuple[Any, Any, Any] = (None, None, None)
@@ -177,6 +178,11 @@ class NativeController(ControllerBase):
             raise _translate(exc) from None
         if key is not None and table is None:
             schedule.native_store(key, self._core.table())
+        if settings.linearization == "reference":
+            t = self._core.table()
+            self._precomputation = {"seconds": time.perf_counter() - tic, "compute_s": t["seconds"],
+                                    "threads": t["threads"], "cached": table is not None, "steps": len(t["residual"]),
+                                    "bytes": t["bytes"], "bytes_per_step": t["bytes"] / len(t["residual"])}
         _LIVE.add(self)
         # The core samples the reference itself when the reference's index(t) is the nearest-sample
         # rule it implements (riapc.model.reference.Reference.index); otherwise Python indexes.

@@ -174,8 +174,10 @@ def from_arrays(arrays: dict[str, np.ndarray] | None, N: int, n: int, g: int, ke
                     arrays["flagged"] != 0.0)
 
 
-def table(model: pin.Model, reference: Any, settings: ControllerSettings, g: int, keep_P: bool = False) -> Schedule:
-    """:func:`compute` through the user cache (a hit is the stored table, to the bit)."""
+def table(model: pin.Model, reference: Any, settings: ControllerSettings, g: int, keep_P: bool = False,
+          with_hit: bool = False) -> Schedule | tuple[Schedule, bool]:
+    """:func:`compute` through the user cache (a hit is the stored table, to the bit); with ``with_hit``
+    also whether it was a hit."""
     if reference is None:
         raise SettingsError("linearization: 'reference' linearises along the built-in reference; a controller "
                             "without one (external reference samples) needs linearization = 'state'")
@@ -184,11 +186,11 @@ def table(model: pin.Model, reference: Any, settings: ControllerSettings, g: int
     if key_ is not None:
         hit = from_arrays(cache.load(KIND, key_), N, n, g, keep_P)
         if hit is not None:
-            return hit
+            return (hit, True) if with_hit else hit
     sched = compute(model, reference, settings, g, keep_P)
     if key_ is not None:
         cache.store(KIND, key_, sched.arrays())
-    return sched
+    return (sched, False) if with_hit else sched
 
 
 def native_lookup(model: pin.Model, reference: Any, settings: ControllerSettings, g: int,

@@ -16,7 +16,9 @@
  * controller's tau[1..n].  The loop is run twice, with fmi2Reset in between, and the two runs
  * must agree to the bit (exit code 3 otherwise).  stdout: one line
  *   "steps N wall_s W sim_s S wall_per_sim X controller_us C plant_us P libpython no|yes"
- * (first run: wall time of the loop, mean time inside each FMU's fmi2DoStep per step).
+ * (first run: wall time of the loop, mean time inside each FMU's fmi2DoStep per step), then a second line
+ *   "init_s I loop_s L loop_per_sim X controller_median_us .. controller_p99_us .. controller_max_us .. plant_..."
+ * (first run: the initialisation apart from the stepping loop, per-step quantiles inside each fmi2DoStep).
  * Exit codes: 0 ok, 1 usage or setup error, 2 an FMI call failed, 3 reset not reproducible.
  * What does not depend on the FMI version is host_common.c: cc ... fmi2_host.c host_common.c -ldl -lm.
  */
@@ -235,10 +237,13 @@ typedef struct {
 } Wiring;
 
 static double ctrl_s, plant_s; /* time inside the controller's / plant's fmi2DoStep, first run */
+static double init_s;         /* setup to the end of both fmi2ExitInitializationMode, first run */
+static double *ctrl_t, *plant_t; /* per-step times inside each fmi2DoStep, first run (NULL: not kept) */
 
 /* One closed-loop run from t0 for `steps` steps; rows into out ((1 + 2n) per step). */
 static int run(Fmu* c, Fmu* p, const Wiring* w, double t0, double h, long steps, int argc, char** argv, double* out) {
   const int n = w->n;
+  const double t_init = host_now();
   CHECK(c->setup(c->c, fmi2False, 0.0, t0, fmi2False, 0.0), "controller fmi2SetupExperiment");
   CHECK(p->setup(p->c, fmi2False, 0.0, t0, fmi2False, 0.0), "plant fmi2SetupExperiment");
   CHECK(c->enter_init(c->c), "controller fmi2EnterInitializationMode");
@@ -249,6 +254,7 @@ static int run(Fmu* c, Fmu* p, const Wiring* w, double t0, double h, long steps,
   }
   CHECK(c->exit_init(c->c), "controller fmi2ExitInitializationMode");
   CHECK(p->exit_init(p->c), "plant fmi2ExitInitializationMode");
+  if (ctrl_t) init_s = host_now() - t_init;
   fmi2Real meas[2 * MAXV / 4], tau[MAXV / 4], qtrue[MAXV / 4];
   for (long k = 0; k < steps; ++k) {
     const double t = t0 + h * (double)k;
@@ -262,8 +268,13 @@ static int run(Fmu* c, Fmu* p, const Wiring* w, double t0, double h, long steps,
     CHECK(p->set_real(p->c, w->p_tau, (size_t)n, tau), "plant fmi2SetReal");
     double t_c = host_now();
     CHECK(p->do_step(p->c, t, h, fmi2True), "plant fmi2DoStep");
+    const double t_d = host_now();
     ctrl_s += t_b - t_a;
-    plant_s += host_now() - t_c;
+    plant_s += t_d - t_c;
+    if (ctrl_t) {
+      ctrl_t[k] = t_b - t_a;
+      plant_t[k] = t_d - t_c;
+    }
     double* row = out + k * (1 + 2 * n);
     row[0] = t;
     memcpy(row + 1, qtrue, sizeof(double) * (size_t)n);
@@ -295,9 +306,13 @@ int main(int argc, char** argv) {
   const int n = w.n, cols = 1 + 2 * n;
   double* out1 = malloc(sizeof(double) * (size_t)(steps * cols));
   double* out2 = malloc(sizeof(double) * (size_t)(steps * cols));
+  ctrl_t = malloc(sizeof(double) * (size_t)steps);
+  plant_t = malloc(sizeof(double) * (size_t)steps);
   const double tic = host_now();
   if (!run(&c, &p, &w, t0, h, steps, argc, argv, out1)) return 2;
   const double wall = host_now() - tic;
+  double *ctrl_first = ctrl_t, *plant_first = plant_t;
+  ctrl_t = plant_t = NULL; /* the second run (after fmi2Reset) only checks the numbers */
   const double ctrl_us = 1e6 * ctrl_s / steps, plant_us = 1e6 * plant_s / steps;
   if (c.reset(c.c) > fmi2Warning || p.reset(p.c) > fmi2Warning) { fprintf(stderr, "fmi2Reset failed\n"); return 2; }
   if (!run(&c, &p, &w, t0, h, steps, argc, argv, out2)) return 2;
@@ -311,6 +326,9 @@ int main(int argc, char** argv) {
   free(out1);
   free(out2);
   host_report(steps, wall, h, ctrl_us, plant_us, py);
+  host_report_steps(steps, h, init_s, wall - init_s, ctrl_first, plant_first);
+  free(ctrl_first);
+  free(plant_first);
   if (!same) { fprintf(stderr, "the run after fmi2Reset differs from the first\n"); return 3; }
   return 0;
 }

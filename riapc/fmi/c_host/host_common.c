@@ -153,3 +153,24 @@ void host_report(long steps, double wall, double h, double ctrl_us, double plant
   printf("steps %ld wall_s %.6f sim_s %.6f wall_per_sim %.6g controller_us %.2f plant_us %.2f libpython %s\n", steps, wall,
          steps * h, wall / (steps * h), ctrl_us, plant_us, libpython ? "yes" : "no");
 }
+
+static int host_cmp(const void* a, const void* b) {
+  const double x = *(const double*)a, y = *(const double*)b;
+  return (x > y) - (x < y);
+}
+
+/* The q-quantile of sorted v (nearest rank). */
+static double host_quantile(const double* v, long n, double q) {
+  long i = (long)ceil(q * (double)n) - 1;
+  return v[i < 0 ? 0 : (i >= n ? n - 1 : i)];
+}
+
+void host_report_steps(long steps, double h, double init_s, double loop_s, double* ctrl, double* plant) {
+  qsort(ctrl, (size_t)steps, sizeof(double), host_cmp);
+  qsort(plant, (size_t)steps, sizeof(double), host_cmp);
+  printf("init_s %.6f loop_s %.6f loop_per_sim %.6g controller_median_us %.2f controller_p99_us %.2f "
+         "controller_max_us %.2f plant_median_us %.2f plant_p99_us %.2f plant_max_us %.2f\n", init_s, loop_s,
+         loop_s / (steps * h), 1e6 * host_quantile(ctrl, steps, 0.5), 1e6 * host_quantile(ctrl, steps, 0.99),
+         1e6 * ctrl[steps - 1], 1e6 * host_quantile(plant, steps, 0.5), 1e6 * host_quantile(plant, steps, 0.99),
+         1e6 * plant[steps - 1]);
+}

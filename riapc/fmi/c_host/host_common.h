@@ -49,5 +49,10 @@ int host_libpython_mapped(void);
 double host_now(void);
 /* stdout: "steps N wall_s W sim_s S wall_per_sim X controller_us C plant_us P libpython no|yes". */
 void host_report(long steps, double wall, double h, double ctrl_us, double plant_us, int libpython);
+/* A second stdout line, per-step times of the first run (sorts the arrays in place):
+ * "init_s I loop_s L loop_per_sim X controller_median_us .. controller_p99_us .. controller_max_us ..
+ *  plant_median_us .. plant_p99_us .. plant_max_us ..": I = setup to the end of fmi2ExitInitializationMode
+ * (both FMUs), L = the stepping loop alone. */
+void host_report_steps(long steps, double h, double init_s, double loop_s, double* ctrl, double* plant);
 
 #endif
