@@ -8,13 +8,14 @@ default of the CLI) or ``"library"``.
 Outputs in ``out`` (every file written atomically: temporary file + :func:`os.replace`):
 ``summary.json``, ``summary.md``, one ``<scenario>_<variant>.csv`` per run (the variant's label:
 the controller's name, or a ``[[variant]]`` table's label, :mod:`riapc.experiments.variants`), and the figures of
-:func:`riapc.report.plots.run_figures`.  A run that diverges keeps its partial trace, is marked
+:func:`riapc.report.figures.run_figures`.  A run that diverges keeps its partial trace, is marked
 ``"diverged": true`` and the others go on; :func:`main` then exits with status 1.
 """
 
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import dataclasses
 import json
 import os
@@ -26,12 +27,12 @@ from typing import Any, Sequence
 from riapc.control import catalogue, schema
 from riapc.errors import FmuScenarioError, RunnerError
 from riapc.experiments import scenario as scen
-from riapc.experiments.batch import EngineSpec, run_batch
+from riapc.experiments.batch import EngineSpec, Job, Workers, run_batch
 from riapc.experiments.engines import ENGINES, Outcome, steps_of
-from riapc.experiments.fmus import ensure_fmus, fmi_version_of, fmu_kind, fmu_parameters, fmu_variable_names
+from riapc.experiments.fmus import ensure_fmus, fmi_version_of, place as fmu_place, prepare as fmu_prepare, fmu_kind, fmu_parameters, fmu_variable_names
 from riapc.experiments.provenance import provenance, run_provenance
 from riapc.experiments.variants import Variant, of_controllers
-from riapc.report import plots
+from riapc.report import figures as figs
 from riapc.report.atomic import unusable_dir, write_atomic
 from riapc.report.progress import RunsProgress
 from riapc.report.tables import format_summary, json_safe, trace_table
@@ -130,6 +131,8 @@ def run_scenarios(
     fmu: str = "python",
     laps: Laps | None = None,
     fmi_version: int = 2,
+    workers: Workers | None = None,
+    prepared: concurrent.futures.Future | None = None,
 ) -> dict[str, Any]:
     """Run every controller on each scenario and write the results into ``out``.
 
@@ -146,7 +149,7 @@ def run_scenarios(
     progress : bool
         Progress display on stderr (:class:`riapc.report.progress.RunsProgress`).
     figures : bool
-        Write the PNG figures (:func:`riapc.report.plots.run_figures`).
+        Write the PNG figures (:func:`riapc.report.figures.run_figures`).
     fmus : (controller_fmu, plant_fmu), optional
         The FMUs of the ``"fmu"`` engine; default :func:`riapc.experiments.fmus.ensure_fmus` ``(out)``.
     fmu : {"python", "native"}
@@ -161,6 +164,12 @@ def run_scenarios(
     laps : Laps, optional
         The caller's lap timer (:class:`riapc.report.timing.Laps`, started before it loaded the
         scenarios); default one started here.
+    workers : Workers, optional
+        Worker processes the caller started before loading the scenarios (:func:`main`), used when
+        they are ``min(jobs, runs)``, else terminated; closed either way.
+    prepared : Future, optional
+        The pythonfmu pair that the caller is preparing meanwhile (:func:`riapc.experiments.fmus.prepare`
+        on a thread), used instead of :func:`riapc.experiments.fmus.ensure_fmus` for ``fmu="python"``.
 
     Returns
     -------
@@ -182,6 +191,19 @@ def run_scenarios(
     ScenarioError, RunnerError, FmuScenarioError
         Before anything is run or written (also for an ``out`` that cannot be written).
     """
+    try:
+        return _run_scenarios(scenarios, controllers, out, engine, progress, figures, fmus, jobs, fmu, laps, fmi_version,
+                              workers, prepared)
+    except BaseException:
+        if workers is not None:
+            workers.terminate()  # not started, or refused before the runs (run_batch terminates its own)
+        raise
+
+
+def _run_scenarios(scenarios: Sequence[scen.Scenario | str | Path] | None, controllers: Sequence[str] | None,
+                   out: str | Path, engine: str, progress: bool, figures: bool,
+                   fmus: tuple[str | Path, str | Path] | None, jobs: int, fmu: str, laps: Laps | None, fmi_version: int,
+                   workers: Workers | None, prepared: concurrent.futures.Future | None) -> dict[str, Any]:
     wall = time.perf_counter()
     laps = laps if laps is not None else Laps()
     if engine not in ENGINES:
@@ -208,7 +230,12 @@ def run_scenarios(
     if engine == "fmu":
         for sc, c in items:  # refuse what the FMUs cannot express before running (or building) anything
             fmu_parameters(sc, c)
-        c_fmu, p_fmu = fmus if fmus is not None else ensure_fmus(out, kind=fmu, fmi_version=fmi_version)
+        if fmus is not None:
+            c_fmu, p_fmu = fmus
+        elif prepared is not None and fmu == "python":
+            c_fmu, p_fmu = fmu_place(prepared.result(), out)
+        else:
+            c_fmu, p_fmu = ensure_fmus(out, kind=fmu, fmi_version=fmi_version)
         kind = fmu if fmus is None else fmu_kind(c_fmu)
         version = fmi_version_of(c_fmu)
         spec = EngineSpec(engine, (str(c_fmu), str(p_fmu)))
@@ -220,27 +247,45 @@ def run_scenarios(
     labels = [f"{sc.name}/{tag}" for (sc, _), tag in zip(items, tags)]
     display = RunsProgress(labels, [steps_of(sc) for sc, _ in items], enabled=progress)
     done: dict[int, Outcome] = {}
+    left = {sc.name: sum(1 for s, _ in items if s.name == sc.name) for sc in loaded}  # runs not ended, per scenario
+    drawn: dict[tuple[int, int], list[Path]] = {}  # (scenario's place, -1 task space), figure's place -> files
 
-    def finished(i: int, res: Outcome) -> None:
+    def figure_jobs(i: int) -> list[Job]:
+        """The figures that run ``i`` completes: its scenario's once all its runs ended, the task space after the last."""
+        name = items[i][0].name
+        left[name] -= 1
+        traces = {(s.name, tags[k]): r.trace for k, r in done.items() for s in (items[k][0],)}
+        ready = [(k, figs.scenario_figures(sc, {key: tr for key, tr in traces.items() if key[0] == name}, out))
+                 for k, sc in enumerate(loaded) if sc.name == name and not left[name]]
+        if len(done) == len(items):
+            first = figs.task_space_figure(loaded, traces, out)
+            ready.append((-1, [] if first is None else [first]))
+        return [(figs.Figure.draw, (f,), lambda files, key=(k, j): drawn.__setitem__(key, files))
+                for k, fs in ready for j, f in enumerate(fs)]
+
+    def finished(i: int, res: Outcome) -> list[Job]:
         write_atomic(out / f"{items[i][0].name}_{tags[i]}.csv", trace_table(res.trace))
         done[i] = res
         display.finish(i, res.status)
         if res.diverged:
             print(f"riapc run: {labels[i]} diverged: {res.error} (partial trace kept)", file=sys.stderr)
+        if len(done) == len(items):
+            laps.mark("runs")  # the figures drawn until now were drawn by idle workers during the runs
+        return figure_jobs(i) if figures else []
 
+    if workers is not None and workers.count != min(jobs, len(items)):
+        workers.terminate()
+        workers = None
     try:
-        run_batch(items, spec, finished, jobs=jobs, on_progress=display.update if progress else None)
+        run_batch(items, spec, finished, jobs=jobs, on_progress=display.update if progress else None, workers=workers)
     finally:
         display.close()
-    laps.mark("runs")
     doc: dict[str, Any] = {"engine": engine, "fmu": kind, "fmi_version": version, "provenance": provenance(), "out": str(out), "runs": [],
                            "files": [], "figures": []}
     for i, (sc, name) in enumerate(items):
         doc["runs"].append(run_record(sc, name, done[i], engine, kind, tags[i]))
         doc["files"].append(str(out / f"{sc.name}_{tags[i]}.csv"))
-    if figures:  # keyed by the variant label (the controller's name unless a [[variant]] says otherwise)
-        traces = {(sc.name, tags[i]): done[i].trace for i, (sc, _) in enumerate(items)}
-        doc["figures"] = [str(p) for p in plots.run_figures(loaded, traces, out)]
+    doc["figures"] = [str(p) for key in sorted(drawn) for p in drawn[key]]  # the order of figures.run_figures
     laps.mark("figures")
     total = time.perf_counter() - wall
     sim = sum(r["sim_s"] for r in doc["runs"])
@@ -259,6 +304,46 @@ def main(args: argparse.Namespace) -> int:
     ``name=value``: controller settings of every scenario, parsed by :func:`riapc.control.schema.parse`).
     """
     laps = Laps(startup=True)  # where the time went: the start of the process, the imports, the scenarios' references
+    jobs = getattr(args, "jobs", None)
+    jobs = default_jobs() if jobs is None else jobs
+    fmu = getattr(args, "fmu", "python")
+    with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="riapc-fmus") as pool:
+        # the setup overlapped: the FMU pair found or built (subprocesses) and the workers started while
+        # this thread computes the references; nothing is written into --out before the checks
+        prepared = pool.submit(fmu_prepare, Path(args.out)) if (args.engine, fmu) == ("fmu", "python") else None
+        count = _runs_ahead(args.scenario or DEFAULT_SCENARIOS, args.controller, jobs)
+        workers = Workers(count) if count > 1 else None
+        try:
+            return _main(args, laps, jobs, fmu, workers, prepared)
+        except BaseException:
+            if workers is not None:
+                workers.terminate()
+            if prepared is not None:
+                prepared.cancel()
+            raise
+
+
+def _runs_ahead(names: Sequence[str | Path], controllers: Sequence[str] | None, jobs: int) -> int:
+    """The worker processes ``riapc run`` will use, ``min(jobs, runs)``, counted from the scenario files
+    before they are loaded (their references take seconds); 0 when that count is not certain (then
+    :func:`run_batch` starts them after the references)."""
+    if jobs <= 1:
+        return 0
+    runs = 0
+    try:
+        for name in names:
+            doc = scen.parse_toml(scen.resolve(name).read_text(), str(name))
+            tables = doc.get("variant", [])
+            named = doc.get("scenario", {}).get("controllers")
+            runs += len(controllers) if controllers else (len(named) if named is not None else
+                                                          0 if tables else len(catalogue.default_names())) + len(tables)
+    except Exception:  # any problem is load_scenarios' to report, in its own words
+        return 0
+    return min(jobs, runs)
+
+
+def _main(args: argparse.Namespace, laps: Laps, jobs: int, fmu: str, workers: Workers | None,
+          prepared: concurrent.futures.Future | None) -> int:
     scenarios = load_scenarios(args.scenario or None, getattr(args, "t_start", None), getattr(args, "t_stop", None))
     changes = {}
     if getattr(args, "interpolation", None):  # core = "auto" (the default) runs the tail on the numpy core
@@ -273,7 +358,6 @@ def main(args: argparse.Namespace) -> int:
     if changes:
         scenarios = [dataclasses.replace(sc, controller_settings=sc.controller_settings.replace(**changes))
                      for sc in scenarios]
-    fmu = getattr(args, "fmu", "python")
     if args.engine == "fmu" and fmu == "native":
         for sc in scenarios:
             for v in _variant_list(sc, args.controller):
@@ -282,10 +366,9 @@ def main(args: argparse.Namespace) -> int:
                     raise FmuScenarioError(f"--fmu native: interpolation = {interp!r}: the native controller FMU "
                                            "implements lm only; use --fmu python or --engine library "
                                            f"(scenario {sc.name!r}, variant {v.label!r})")
-    jobs = getattr(args, "jobs", None)
-    jobs = default_jobs() if jobs is None else jobs
     doc = run_scenarios(scenarios, args.controller, Path(args.out), engine=args.engine, progress=not args.quiet,
-                        jobs=jobs, fmu=fmu, laps=laps, fmi_version=int(getattr(args, "fmi_version", 2)))
+                        jobs=jobs, fmu=fmu, laps=laps, fmi_version=int(getattr(args, "fmi_version", 2)),
+                        workers=workers, prepared=prepared)
     print(format_summary(doc))
     out = Path(args.out)
     print(f"wrote {out / 'summary.json'}, {out / 'summary.md'}, {len(doc['files'])} CSV and {len(doc['figures'])} PNG files into {out}")

@@ -16,17 +16,16 @@ from riapc.control import catalogue
 from riapc.control.settings import ControllerSettings
 from riapc.model.plant import Disturbance
 from riapc.model.trajectory import Reference
-from riapc.report.atomic import atomic_file, write_atomic
+from riapc.report.atomic import atomic_file
 from riapc.sim.simulate import Trace
 
 __all__ = [
-    "plot_reference", "ee_path", "plot_task_space", "plot_link", "plot_rho", "run_figures", "pyplot", "save_png",
-    "FigureScenario", "LINK_JOINTS", "PAPER_FIGURES",
+    "plot_reference", "ee_path", "plot_task_space", "plot_link", "plot_link_column", "plot_rho", "pyplot", "save_png", "FigureScenario",
 ]
 
 
 class FigureScenario(Protocol):
-    """What :func:`run_figures` reads of a scenario (:class:`riapc.experiments.scenario.Scenario` has it)."""
+    """What :func:`riapc.report.figures.run_figures` reads of a scenario (:class:`riapc.experiments.scenario.Scenario` has it)."""
 
     name: str
     reference: Reference
@@ -36,20 +35,6 @@ class FigureScenario(Protocol):
     @property
     def disturbances(self) -> Sequence[Disturbance]: ...
 
-#: Joints (1-based) that get a per-link figure (the paper shows links 2 and 3).
-LINK_JOINTS = (2, 3)
-#: Presentation only: paper-numbered copies of the figures of the scenarios named like the paper's.
-#: Keys: ``("task_space", None)``, ``(scenario, joint)`` and ``(scenario, "rho")``.
-PAPER_FIGURES: dict[tuple[str, Any], str] = {
-    ("task_space", None): "fig2_task_space.png",
-    ("nominal", 2): "fig3_nominal_link2.png",
-    ("nominal", 3): "fig4_nominal_link3.png",
-    ("uncertain", 2): "fig5_uncertain_link2.png",
-    ("uncertain", 3): "fig6_uncertain_link3.png",
-    ("uncertain", "rho"): "fig7_rho.png",
-}
-#: Paper scenarios whose presence triggers the Fig. 2 copy.
-_PAPER_SCENARIOS = ("nominal", "uncertain")
 
 
 def pyplot() -> Any:
@@ -253,9 +238,16 @@ def plot_link(
     command (``tau``, thin, where it differs: saturation); its axis is limited to 1.6 tau_M so that
     a large clipped command does not hide the bound.
     """
-    plt = pyplot()
     j = int(joint) - 1
-    tm = float(tau_max[j])
+    return plot_link_column(traces, j, int(joint), float(tau_max[j]), None if dq_max is None else float(dq_max[j]), path,
+                      title, disturbance_times)
+
+
+def plot_link_column(traces: Mapping[str, Trace], j: int, joint: int, tm: float, d: float | None, path: str | Path,
+                     title: str, disturbance_times: Sequence[float]) -> Path:
+    """:func:`plot_link` drawn from column ``j`` (0-based) of the traces, labelled joint ``joint``, with the
+    bounds ``tm`` [N m] and ``d`` [rad] (None: no bound lines): :mod:`riapc.report.figures` hands it one column per trace."""
+    plt = pyplot()
     fig, axes = plt.subplots(3, 1, figsize=(11, 8.5), sharex=True)
     a_tau, a_err, a_alpha = axes
     big = 0.0
@@ -279,8 +271,7 @@ def plot_link(
     a_tau.set_ylim(-lim, lim)
     a_tau.set_ylabel(f"torque joint {joint} [N m]")
     a_tau.legend(fontsize=7, ncol=3, loc="best")
-    if dq_max is not None:
-        d = float(dq_max[j])
+    if d is not None:
         a_err.axhline(d, color="k", ls=":", lw=1.0, label="+-dq_max")
         a_err.axhline(-d, color="k", ls=":", lw=1.0)
     a_err.set_ylabel(f"error q_ref - q, joint {joint} [rad]")
@@ -325,62 +316,3 @@ def plot_rho(traces: Mapping[str, Trace], path: str | Path, title: str = "",
         ax.set_title(title)
     fig.tight_layout()
     return save_png(fig, path)
-
-
-def _copy(src: Path, dst: Path) -> Path:
-    return write_atomic(dst, src.read_bytes())
-
-
-def run_figures(scenarios: Sequence[FigureScenario], traces: Mapping[tuple[str, str], Trace], out: str | Path) -> list[Path]:
-    """Every figure of a ``riapc run`` into ``out``; figures without data are skipped.
-
-    Generic names: ``task_space.png``, ``<scenario>_link<j>.png`` (j in :data:`LINK_JOINTS`),
-    ``<scenario>_rho.png`` (controllers whose rho changes); plus the paper-numbered copies of
-    :data:`PAPER_FIGURES` for the scenarios named like the paper's.
-
-    Parameters
-    ----------
-    scenarios : sequence of FigureScenario
-    traces : mapping
-        ``{(scenario name, controller): Trace}``.
-    out : str or Path
-
-    Returns
-    -------
-    list of Path
-        The written files.
-    """
-    out = Path(out)
-    written: list[Path] = []
-
-    def copy(key: tuple[str, Any], src: Path) -> None:
-        if key in PAPER_FIGURES:
-            written.append(_copy(src, out / PAPER_FIGURES[key]))
-
-    have = [sc for sc in scenarios if any(s == sc.name and tr.t.size for (s, _), tr in traces.items())]
-    if not have:
-        return written
-    p = plot_task_space({sc.name: (sc.reference, sc.controller_model) for sc in have}, traces, out / "task_space.png")
-    written.append(p)
-    if any(sc.name in _PAPER_SCENARIOS for sc in have):
-        copy(("task_space", None), p)
-    for sc in have:
-        runs = {c: tr for (s, c), tr in traces.items() if s == sc.name and tr.t.size}
-        times = [d.time for d in sc.disturbances if runs and min(t.t[0] for t in runs.values()) <= d.time <= max(t.t[-1] for t in runs.values())]
-        n = sc.reference.n_joints
-        tau_m = np.asarray(sc.controller_settings.tau_max, float)
-        dq = np.asarray(sc.controller_settings.dq_max, float)
-        for j in LINK_JOINTS:
-            if j > n:
-                continue
-            p = plot_link(runs, j, tau_m, dq, out / f"{sc.name}_link{j}.png",
-                          title=f"{sc.name}: link {j} (input torque, tracking error, alpha)", disturbance_times=times)
-            written.append(p)
-            copy((sc.name, j), p)
-        adaptive = {c: tr for c, tr in runs.items() if np.ptp(tr.rho) > 0.0}
-        if adaptive:
-            p = plot_rho(adaptive, out / f"{sc.name}_rho.png", title=f"{sc.name}: uncertainty bound rho",
-                         disturbance_times=times)
-            written.append(p)
-            copy((sc.name, "rho"), p)
-    return written

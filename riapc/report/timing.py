@@ -21,7 +21,7 @@ PHASES = {
     "references": "setup: scenarios and their references",
     "fmus": "setup: FMUs (found or built)",
     "runs": "runs",
-    "figures": "figures",
+    "figures": "figures (those left after the last run)",
 }
 
 
