@@ -23,7 +23,7 @@ import numpy as np
 import pinocchio as pin
 from riapc.errors import IKError, TrajectoryError
 from riapc.model import refcache
-from riapc.model.ik import FrameIK
+from riapc.model.ik import FrameIK, inv
 from riapc.model.reference import Reference, check_h as _check_h, check_waypoints as _check_waypoints, nominal_torques
 
 __all__ = [
@@ -276,6 +276,10 @@ def pick_and_place(
     twist = np.hstack([v, np.zeros((N, 3))])  # task velocity and acceleration: linear, angular 0
     dtwist = np.hstack([a, np.zeros((N, 3))])
     waypoint_q = q_prev
+    se3, jacobian, fk_acc, frames, acceleration = (pin.SE3, pin.computeFrameJacobian, pin.forwardKinematics,
+                                                   pin.updateFramePlacements, pin.getFrameClassicalAcceleration)
+    aligned = pin.LOCAL_WORLD_ALIGNED
+    invert = inv if n == 6 else np.linalg.pinv
     for k in range(N):
         if seg[k] < 0:
             # dwell at the current point: reuse the converged configuration
@@ -287,20 +291,18 @@ def pick_and_place(
             q[k] = waypoint_q
             q_prev = waypoint_q
             continue
-        target = pin.SE3(R, p[k])
-        qk, e = ik.solve(q_prev, target, max_iter=100)
+        qk, e = ik.solve(q_prev, se3(R, p[k]), max_iter=100)
         if e > 1e-9:
             raise IKError(
                 f"waypoints: the segment from point {seg[k]} to point {(seg[k] + 1) % w.shape[0]} is unreachable "
                 f"at t = {t[k]:.3f} s (IK error {e:.2e}); check the points, the rotation and the seed"
             )
         # differential IK (task velocity: linear p_dot, angular 0, in LOCAL_WORLD_ALIGNED)
-        J = pin.computeFrameJacobian(model, data, qk, fid, pin.LOCAL_WORLD_ALIGNED)
-        Jinv = np.linalg.inv(J) if n == 6 else np.linalg.pinv(J)
+        Jinv = invert(jacobian(model, data, qk, fid, aligned))  # np.linalg.inv's bits (riapc.model.ik.inv)
         qdk = Jinv @ twist[k]
-        pin.forwardKinematics(model, data, qk, qdk, zero)
-        pin.updateFramePlacements(model, data)
-        bias = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL_WORLD_ALIGNED).vector
+        fk_acc(model, data, qk, qdk, zero)
+        frames(model, data)
+        bias = acceleration(model, data, fid, aligned).vector
         q[k] = qk
         qd[k] = qdk
         qdd[k] = Jinv @ (dtwist[k] - bias)
