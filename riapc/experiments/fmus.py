@@ -23,7 +23,7 @@ from riapc.installed import compiled_path
 from riapc.model import robots, trajectory
 
 __all__ = ["FmuScenarioError", "FMU_KINDS", "CONTROLLER_FMU", "PLANT_FMU", "FMU_LAYERS", "fmu_variable_names", "fmu_parameters", "ensure_fmus",
-           "prepare", "place", "fmi_version_of", "fmu_kind"]
+           "fmi_version_of", "fmu_kind"]
 
 #: FMU file names (class names of the fmu_src scripts).
 CONTROLLER_FMU = "RIAPCController.fmu"
@@ -151,48 +151,23 @@ def ensure_fmus(out: str | Path, dist: str | Path = "dist", kind: str = "python"
         if _fresh(c, [*sources, *binaries]) and _fresh(p, [*sources, *binaries]):
             return c, p
         return native_build.build_all(Path(out) / "fmu", fmi_version=fmi_version)
-    return place(prepare(out, dist), out)
-
-
-def prepare(out: str | Path, dist: str | Path = "dist") -> tuple[str, tuple[Path, Path] | None]:
-    """The pythonfmu pair of :func:`ensure_fmus`, found or built, without writing into ``out``.
-
-    ``riapc run`` calls it on a thread while the references are computed (the two builds are
-    subprocesses, run at the same time), then :func:`place` after the checks that may refuse the run.
-
-    Returns
-    -------
-    ("here", pair)
-        ``dist/`` or ``<out>/fmu`` holds an up-to-date pair: use it where it is.
-    ("kept", pair)
-        The pair in the user cache (found, or built there now): to copy into ``<out>/fmu``.
-    ("build", None)
-        The cache is off or cannot be written: build into ``<out>/fmu``.
-    """
-    sources = _fmu_sources()
     for folder in (Path(dist), Path(out) / "fmu"):
         c, p = folder / CONTROLLER_FMU, folder / PLANT_FMU
         if _fresh(c, sources) and _fresh(p, sources):
-            return "here", (c, p)
+            return c, p
     core = compiled_path(*(f"_native{suffix}" for suffix in importlib.machinery.EXTENSION_SUFFIXES))
     key = fmu_reuse.inputs_key(Path(__file__).resolve().parents[1], fmubuild.fmu_src_dir(), [core] if core else [],
                                ("pythonfmu", "fmi2"))
     kept = fmu_reuse.reuse(key, (CONTROLLER_FMU, PLANT_FMU), _build)
-    return ("build", None) if kept is None else ("kept", kept)
-
-
-def place(prepared: tuple[str, tuple[Path, Path] | None], out: str | Path) -> tuple[Path, Path]:
-    """The pair that :func:`prepare` gave, where a run uses it: copied into (or built in) ``<out>/fmu``."""
-    how, pair = prepared
-    if how == "here" and pair is not None:
-        return pair
-    if how == "kept" and pair is not None:
-        return fmu_reuse.copy_into(pair, Path(out) / "fmu")
-    return _build(Path(out) / "fmu")
+    return _build(Path(out) / "fmu") if kept is None else fmu_reuse.copy_into(kept, Path(out) / "fmu")
 
 
 def _build(folder: Path) -> tuple[Path, Path]:
-    """Build the pythonfmu pair into ``folder``: the two ``pythonfmu build`` subprocesses at the same time."""
+    """Build the pythonfmu pair into ``folder``: the two ``pythonfmu build`` subprocesses at the same time.
+
+    Each build reads the built-in reference (the FMUs' start values): :func:`ensure_fmus` is called
+    after the scenarios are loaded, so that both read it from the user cache instead of computing it.
+    """
     src = fmubuild.fmu_src_dir()
     with concurrent.futures.ThreadPoolExecutor(2, thread_name_prefix="riapc-fmubuild") as pool:
         c, p = (pool.submit(fmubuild.build, src / script, folder) for script in ("riapc_controller.py", "puma560_plant.py"))

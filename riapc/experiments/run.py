@@ -15,7 +15,6 @@ the controller's name, or a ``[[variant]]`` table's label, :mod:`riapc.experimen
 from __future__ import annotations
 
 import argparse
-import concurrent.futures
 import dataclasses
 import json
 import os
@@ -29,7 +28,7 @@ from riapc.errors import FmuScenarioError, RunnerError
 from riapc.experiments import scenario as scen
 from riapc.experiments.batch import EngineSpec, Job, Workers, run_batch
 from riapc.experiments.engines import ENGINES, Outcome, steps_of
-from riapc.experiments.fmus import ensure_fmus, fmi_version_of, place as fmu_place, prepare as fmu_prepare, fmu_kind, fmu_parameters, fmu_variable_names
+from riapc.experiments.fmus import ensure_fmus, fmi_version_of, fmu_kind, fmu_parameters, fmu_variable_names
 from riapc.experiments.provenance import provenance, run_provenance
 from riapc.experiments.variants import Variant, of_controllers
 from riapc.report import figures as figs
@@ -132,7 +131,6 @@ def run_scenarios(
     laps: Laps | None = None,
     fmi_version: int = 2,
     workers: Workers | None = None,
-    prepared: concurrent.futures.Future | None = None,
 ) -> dict[str, Any]:
     """Run every controller on each scenario and write the results into ``out``.
 
@@ -167,9 +165,6 @@ def run_scenarios(
     workers : Workers, optional
         Worker processes the caller started before loading the scenarios (:func:`main`), used when
         they are ``min(jobs, runs)``, else terminated; closed either way.
-    prepared : Future, optional
-        The pythonfmu pair that the caller is preparing meanwhile (:func:`riapc.experiments.fmus.prepare`
-        on a thread), used instead of :func:`riapc.experiments.fmus.ensure_fmus` for ``fmu="python"``.
 
     Returns
     -------
@@ -193,7 +188,7 @@ def run_scenarios(
     """
     try:
         return _run_scenarios(scenarios, controllers, out, engine, progress, figures, fmus, jobs, fmu, laps, fmi_version,
-                              workers, prepared)
+                              workers)
     except BaseException:
         if workers is not None:
             workers.terminate()  # not started, or refused before the runs (run_batch terminates its own)
@@ -203,7 +198,7 @@ def run_scenarios(
 def _run_scenarios(scenarios: Sequence[scen.Scenario | str | Path] | None, controllers: Sequence[str] | None,
                    out: str | Path, engine: str, progress: bool, figures: bool,
                    fmus: tuple[str | Path, str | Path] | None, jobs: int, fmu: str, laps: Laps | None, fmi_version: int,
-                   workers: Workers | None, prepared: concurrent.futures.Future | None) -> dict[str, Any]:
+                   workers: Workers | None) -> dict[str, Any]:
     wall = time.perf_counter()
     laps = laps if laps is not None else Laps()
     if engine not in ENGINES:
@@ -230,12 +225,7 @@ def _run_scenarios(scenarios: Sequence[scen.Scenario | str | Path] | None, contr
     if engine == "fmu":
         for sc, c in items:  # refuse what the FMUs cannot express before running (or building) anything
             fmu_parameters(sc, c)
-        if fmus is not None:
-            c_fmu, p_fmu = fmus
-        elif prepared is not None and fmu == "python":
-            c_fmu, p_fmu = fmu_place(prepared.result(), out)
-        else:
-            c_fmu, p_fmu = ensure_fmus(out, kind=fmu, fmi_version=fmi_version)
+        c_fmu, p_fmu = fmus if fmus is not None else ensure_fmus(out, kind=fmu, fmi_version=fmi_version)
         kind = fmu if fmus is None else fmu_kind(c_fmu)
         version = fmi_version_of(c_fmu)
         spec = EngineSpec(engine, (str(c_fmu), str(p_fmu)))
@@ -307,20 +297,16 @@ def main(args: argparse.Namespace) -> int:
     jobs = getattr(args, "jobs", None)
     jobs = default_jobs() if jobs is None else jobs
     fmu = getattr(args, "fmu", "python")
-    with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="riapc-fmus") as pool:
-        # the setup overlapped: the FMU pair found or built (subprocesses) and the workers started while
-        # this thread computes the references; nothing is written into --out before the checks
-        prepared = pool.submit(fmu_prepare, Path(args.out)) if (args.engine, fmu) == ("fmu", "python") else None
-        count = _runs_ahead(args.scenario or DEFAULT_SCENARIOS, args.controller, jobs)
-        workers = Workers(count) if count > 1 else None
-        try:
-            return _main(args, laps, jobs, fmu, workers, prepared)
-        except BaseException:
-            if workers is not None:
-                workers.terminate()
-            if prepared is not None:
-                prepared.cancel()
-            raise
+    # the worker processes start (interpreters, imports) while this one computes the references; the
+    # FMUs are found or built after them (ensure_fmus: each build reads the reference from the user cache)
+    count = _runs_ahead(args.scenario or DEFAULT_SCENARIOS, args.controller, jobs)
+    workers = Workers(count) if count > 1 else None
+    try:
+        return _main(args, laps, jobs, fmu, workers)
+    except BaseException:
+        if workers is not None:
+            workers.terminate()
+        raise
 
 
 def _runs_ahead(names: Sequence[str | Path], controllers: Sequence[str] | None, jobs: int) -> int:
@@ -342,8 +328,7 @@ def _runs_ahead(names: Sequence[str | Path], controllers: Sequence[str] | None, 
     return min(jobs, runs)
 
 
-def _main(args: argparse.Namespace, laps: Laps, jobs: int, fmu: str, workers: Workers | None,
-          prepared: concurrent.futures.Future | None) -> int:
+def _main(args: argparse.Namespace, laps: Laps, jobs: int, fmu: str, workers: Workers | None) -> int:
     scenarios = load_scenarios(args.scenario or None, getattr(args, "t_start", None), getattr(args, "t_stop", None))
     changes = {}
     if getattr(args, "interpolation", None):  # core = "auto" (the default) runs the tail on the numpy core
@@ -368,7 +353,7 @@ def _main(args: argparse.Namespace, laps: Laps, jobs: int, fmu: str, workers: Wo
                                            f"(scenario {sc.name!r}, variant {v.label!r})")
     doc = run_scenarios(scenarios, args.controller, Path(args.out), engine=args.engine, progress=not args.quiet,
                         jobs=jobs, fmu=fmu, laps=laps, fmi_version=int(getattr(args, "fmi_version", 2)),
-                        workers=workers, prepared=prepared)
+                        workers=workers)
     print(format_summary(doc))
     out = Path(args.out)
     print(f"wrote {out / 'summary.json'}, {out / 'summary.md'}, {len(doc['files'])} CSV and {len(doc['figures'])} PNG files into {out}")
