@@ -301,3 +301,32 @@ def test_fmu_refuses_reference_with_external_inputs(native):
         assert "linearization: 'reference'" in msg and "\n" not in msg.strip(), msg
         c.set("reference_source", 0)
         assert int(c.raw("fmi2ExitInitializationMode")(c.fmu.component)) == 0, c.messages[-1][1]
+
+
+def test_c_host_runs_reference_like_the_fmpy_master(native, tmp_path):
+    """The plain C host (env -i, no Python) steps the native pair with c:linearization=reference: the same
+    bits as the fmpy master (same binaries, same calls), and its per-step report line (no timing asserted)."""
+    import subprocess
+    import zipfile
+
+    from native_loops import c_host, host_args, run_master, span_params
+
+    cp, pp = span_params("nominal", "riapc", 4.7)
+    cp["linearization"] = "reference"
+    dirs = []
+    for fmu, name in zip(native, ("c", "p")):
+        zipfile.ZipFile(fmu).extractall(tmp_path / name)
+        dirs.append(str(tmp_path / name))
+    exe = c_host("fmi2_host", tmp_path)
+    csv = tmp_path / "loop.csv"
+    proc = subprocess.run(["env", "-i", str(exe), *dirs, "4.7", "5.0", "0.001", str(csv), *host_args(cp, pp),
+                           "c:linearization=reference"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    words = proc.stdout.split()
+    vals = dict(zip(words[::2], words[1::2]))
+    assert vals["libpython"] == "no" and float(vals["init_s"]) > 0 and float(vals["controller_median_us"]) > 0
+    rows = np.loadtxt(csv, delimiter=",")
+    ref = run_master(*native, cp, pp, 4.7, 5.0)
+    assert np.array_equal(rows[:, 7:], ref.tau) and np.array_equal(rows[:, 1:7], ref.q)
+    state = run_master(*native, {**cp, "linearization": "state"}, pp, 4.7, 5.0)
+    assert not np.array_equal(state.tau, ref.tau)  # the parameter reached the controller

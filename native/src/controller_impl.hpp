@@ -53,6 +53,11 @@ void from_rowmajor(const double* in, M& m) {
     for (Eigen::Index j = 0; j < m.cols(); ++j) m(i, j) = in[i * m.cols() + j];
 }
 
+// Ask the cache for count doubles from p on (one request per 64-byte line); no effect on the numbers.
+inline void prefetch(const double* p, long count) {
+  for (long i = 0; i < count; i += 8) __builtin_prefetch(p + i);
+}
+
 template <int N>
 class ControllerImpl final : public Controller {
   using D = Dims<N>;
@@ -448,6 +453,12 @@ class ControllerImpl final : public Controller {
       closed_loop(i);
     }
     if (t.has_P) P_[0] = Eigen::Map<const RX>(t.P.data() + k * nx2, nx_, nx_);
+    if (k + 1 < t.n_samples) {  // the next step's row, while the plant steps (the table is far larger than the caches)
+      prefetch(t.A.data() + (k + 1) * nx2, nx2);
+      prefetch(t.B.data() + (k + 1) * nxu, nxu);
+      prefetch(t.K.data() + (k + 1) * g_ * nxu, g_ * nxu);
+      if (t.has_P) prefetch(t.P.data() + (k + 1) * nx2, nx2);
+    }
     gain_residual_ = t.residual[k];
     gain_flagged_ = t.flagged[k] != 0;
     flagged_updates_ += gain_flagged_ ? 1 : 0;
