@@ -30,7 +30,7 @@ from riapc.model import robots, trajectory
 from riapc.sim.simulate import simulate
 
 __all__ = ["ARMS", "HORIZONS", "QUICK_HORIZONS", "BASE_HORIZON", "Arm", "Config", "arm_states", "configurations",
-           "choices"]
+           "choices", "crop"]
 
 #: Control horizons n_c of the cost-against-horizon axis (PUMA-560) [samples].
 HORIZONS = (1, 2, 5, 10, 20, 40)
@@ -139,11 +139,22 @@ def _panda(locked_fingers: bool) -> pin.Model:
     return reduced
 
 
+def crop(ref: Any, t0: float, t1: float) -> Any:
+    """The samples of ``ref`` from ``t0`` to ``t1`` [s] as a Reference of their own (the same values)."""
+    k0, k1 = ref.index(t0), ref.index(t1) + 1
+    return type(ref)(ref.h, ref.t[k0:k1], ref.q[k0:k1], ref.qd[k0:k1], ref.qdd[k0:k1], ref.tau[k0:k1], ref.waypoints)
+
+
 def _puma(quick: bool) -> Arm:
-    """The paper's arm and reference; states of a RIAPC closed loop through a 0.2 rad jump (4.8 s)."""
+    """The paper's arm and reference; states of a RIAPC closed loop through a 0.2 rad jump (4.8 s).
+
+    The controllers get the pick-and-place reference cropped to the recorded span plus 0.1 s each
+    side (the look-ahead of n_c = 40 is 0.04 s): the same samples, so the same steps, but a
+    ``linearization = "reference"`` table of 1,700 rows instead of 23,501 (68 MB) per controller.
+    """
     model = robots.puma560()
-    ref = trajectory.default_reference()
     t0, t1 = (4.75, 4.85) if quick else (4.7, 6.2)
+    ref = crop(trajectory.default_reference(), t0 - 0.1, t1 + 0.1)
     return _record("puma560", model, ref, ControllerSettings(), robots.PUMA560_TAU_MAX, t0, t1, 4.8,
                    np.array([0, 0.2, 0.2, 0, 0, 0.0]))
 
