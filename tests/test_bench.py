@@ -92,3 +92,22 @@ def test_a_choice_the_settings_refuse_is_listed_not_run(monkeypatch):
     assert {c.label for c, _ in cfgs} == {f"qp_mpc {s}" for s in real("qp_solver")}
     assert [s["config"] for s in skipped] == ["puma560 n_c=10 qp_mpc no_such_solver"]
     assert "qp_solver" in skipped[0]["reason"] and "osqp" in skipped[0]["reason"]
+
+
+def test_reference_precomputation_is_reported(doc):
+    """Time and memory of the "reference" table: per configuration, and cold / cached on each core."""
+    if "reference" not in setup.choices("linearization"):
+        pytest.skip("no linearization = reference in this settings schema")
+    for r in doc["results"]:
+        p = r["precomputation"]
+        if r["linearization"] == "reference":
+            rows = doc["states"][r["arm"]]["steps"]
+            assert p["steps"] >= rows and p["bytes"] == p["steps"] * p["bytes_per_step"] > 0, r["key"]
+        else:
+            assert p is None, r["key"]
+    pre = doc["reference_precomputation"]
+    assert {(p["core"], p["reference"]) for p in pre} == {(c, "bench window") for c in catalogue.get("riapc").cores}
+    for p in pre:
+        assert p["cold"]["cached"] is False and p["cached"]["cached"] is True
+        assert p["cold"]["steps"] == p["cached"]["steps"] == p["samples"]
+        assert p["cold"]["bytes"] == p["cached"]["bytes"] > 0
