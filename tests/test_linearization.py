@@ -330,3 +330,15 @@ def test_c_host_runs_reference_like_the_fmpy_master(native, tmp_path):
     assert np.array_equal(rows[:, 7:], ref.tau) and np.array_equal(rows[:, 1:7], ref.q)
     state = run_master(*native, {**cp, "linearization": "state"}, pp, 4.7, 5.0)
     assert not np.array_equal(state.tau, ref.tau)  # the parameter reached the controller
+
+
+def test_cache_keeps_the_most_recent_tables(puma, ref, cache_dir, monkeypatch):
+    """Only schedule.MAX_KEPT tables stay; the one just used is never the one deleted."""
+    monkeypatch.setattr(schedule, "MAX_KEPT", 2)
+    short = _slice(ref, 0, 20)
+    for f in (1e3, 1e4, 1e5):
+        schedule.table(puma, short, NUMPY.replace(ml_input_factor=f), 2)
+    kept = sorted((cache_dir / schedule.KIND).glob("*.bin"))
+    assert len(kept) == 2
+    newest = schedule.cache_key(puma, short, NUMPY.replace(ml_input_factor=1e5), 2, False)
+    assert cache.load(schedule.KIND, newest) is not None

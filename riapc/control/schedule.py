@@ -27,7 +27,7 @@ does not depend on how many workers compute it, nor in which order.
 
 :func:`table` adds the user cache (:mod:`riapc.store.cache`, docs/cache.md): one file per (model,
 reference, settings that enter the table, code), read back to the bit, verified, recomputed when
-corrupt; ``RIAPC_NO_CACHE=1`` turns it off.
+corrupt; ``RIAPC_NO_CACHE=1`` turns it off; the :data:`MAX_KEPT` most recently used tables are kept.
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+import os
 from pathlib import Path
 from typing import Any
 
@@ -55,6 +56,8 @@ CHUNK = 256
 TABLE_FIELDS = ("sample_time", "state_weight", "input_weight", "ml_state_factor", "ml_input_factor",
                 "discretization", "gain_tolerance", "newton_max_iterations")
 KIND = "linearization"
+#: Tables kept in the cache (the most recently used; one nominal RIAPC table is 68 MB).
+MAX_KEPT = 4
 _SOURCES = ("schedule.py", "gains.py", "riccati.py", "linearize.py", "weights.py")
 
 
@@ -174,6 +177,31 @@ def from_arrays(arrays: dict[str, np.ndarray] | None, N: int, n: int, g: int, ke
                     arrays["flagged"] != 0.0)
 
 
+def _load(key_: str) -> dict[str, np.ndarray] | None:
+    """The cached arrays of ``key_``; a hit marks the file as used (its time) for :func:`_store`'s pruning."""
+    arrays = cache.load(KIND, key_)
+    path = cache.path_of(KIND, key_)
+    if arrays is not None and path is not None:
+        try:
+            os.utime(path)
+        except OSError:
+            pass
+    return arrays
+
+
+def _store(key_: str, arrays: dict[str, np.ndarray]) -> None:
+    """Keep ``arrays`` under ``key_``, and only the :data:`MAX_KEPT` most recently used tables."""
+    path = cache.store(KIND, key_, arrays)
+    if path is None:
+        return
+    try:
+        files = sorted(path.parent.glob("*.bin"), key=lambda f: f.stat().st_mtime, reverse=True)
+        for old in files[MAX_KEPT:]:
+            old.unlink(missing_ok=True)
+    except OSError:
+        pass  # another process pruned first: nothing to do
+
+
 def table(model: pin.Model, reference: Any, settings: ControllerSettings, g: int, keep_P: bool = False,
           with_hit: bool = False) -> Schedule | tuple[Schedule, bool]:
     """:func:`compute` through the user cache (a hit is the stored table, to the bit); with ``with_hit``
@@ -184,12 +212,12 @@ def table(model: pin.Model, reference: Any, settings: ControllerSettings, g: int
     key_ = cache_key(model, reference, settings, g, keep_P)
     N, n = np.shape(reference.q)
     if key_ is not None:
-        hit = from_arrays(cache.load(KIND, key_), N, n, g, keep_P)
+        hit = from_arrays(_load(key_), N, n, g, keep_P)
         if hit is not None:
             return (hit, True) if with_hit else hit
     sched = compute(model, reference, settings, g, keep_P)
     if key_ is not None:
-        cache.store(KIND, key_, sched.arrays())
+        _store(key_, sched.arrays())
     return (sched, False) if with_hit else sched
 
 
@@ -207,11 +235,11 @@ def native_lookup(model: pin.Model, reference: Any, settings: ControllerSettings
     if key_ is None:
         return None, None
     N, n = np.shape(reference.q)
-    hit = from_arrays(cache.load(KIND, key_), N, n, g, keep_P)
+    hit = from_arrays(_load(key_), N, n, g, keep_P)
     return (None if hit is None else hit.arrays()), key_
 
 
 def native_store(key_: str, arrays: dict[str, Any] | None) -> None:
     """Keep the native core's table (its arrays; the timing entries are not part of it)."""
     if arrays is not None:
-        cache.store(KIND, key_, {k: v for k, v in arrays.items() if isinstance(v, np.ndarray)})
+        _store(key_, {k: v for k, v in arrays.items() if isinstance(v, np.ndarray)})
