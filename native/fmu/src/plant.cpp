@@ -10,6 +10,7 @@
 
 #include <pinocchio/algorithm/aba.hpp>
 #include <pinocchio/algorithm/frames.hpp>
+#include <pinocchio/algorithm/kinematics.hpp>
 #include <pinocchio/multibody.hpp>
 
 #include "riapc/model_io.hpp"
@@ -133,6 +134,7 @@ Plant::Plant(std::shared_ptr<const Model> model, const PlantConfig& config, cons
     fcn_ = Eigen::Map<const Eigen::VectorXd>(constants.coulomb_neg.data(), n);
     fcn_neg_ = -fcn_;
     band_ = constants.coulomb_band;
+    inv_band_ = band_ > 0.0 ? 1.0 / band_ : 0.0;
   }
   max_step_ = constants.max_step;
   q0_ = Eigen::Map<const Eigen::VectorXd>(q0, n);
@@ -163,8 +165,10 @@ bool Plant::has_ee() const { return impl_->ee >= 0; }
 bool Plant::ee_pos(double* out) {
   if (impl_->ee < 0) return false;
   const Model& m = *impl_->model;
-  pinocchio::framesForwardKinematics(m, impl_->data, Eigen::Ref<const Eigen::VectorXd>(state.q));
-  const Eigen::Vector3d p = impl_->data.oMf[static_cast<std::size_t>(impl_->ee)].translation();
+  // framesForwardKinematics restricted to the one frame read (the same products, in libpinocchio_default.so):
+  // the joint placements, then oMf[ee] = oMi[parent] * placement (not the arm's other frames).
+  pinocchio::forwardKinematics(m, impl_->data, Eigen::Ref<const Eigen::VectorXd>(state.q));
+  const Eigen::Vector3d p = pinocchio::updateFramePlacement(m, impl_->data, static_cast<pinocchio::FrameIndex>(impl_->ee)).translation();
   for (int k = 0; k < 3; ++k) out[k] = p[k];
   return true;
 }
@@ -186,7 +190,7 @@ void Plant::accel(const Eigen::VectorXd& q, const Eigen::VectorXd& v, const Eige
     const int n = n_;
     if (band_ > 0.0) {
       // Coulomb: Tc+ min(v/band, 1) for v > 0, Tc- min(-v/band, 1) for v < 0.
-      const double inv = 1.0 / band_;  // np.multiply(v, 1.0 / self._band, out=r)
+      const double inv = inv_band_;  // np.multiply(v, 1.0 / self._band, out=r): 1.0 / band_, computed once
       for (int i = 0; i < n; ++i) {
         double r = v[i] * inv;
         r = r < -1.0 ? -1.0 : (r > 1.0 ? 1.0 : r);  // np.clip(r, -1.0, 1.0)

@@ -91,7 +91,7 @@ class Plant {
   std::unique_ptr<Impl> impl_;
   int n_ = 0;
   PlantConfig cfg_;
-  double band_ = 0.0, max_step_ = 10.0;
+  double band_ = 0.0, inv_band_ = 0.0, max_step_ = 10.0;
   bool friction_ = false;
   Eigen::VectorXd q0_, v0_, tau_max_, neg_tau_max_, fv_, fcp_, fcn_, fcn_neg_;
   // Work arrays (plant.py's _tau, _tq, _qs, _vs, _dq, _dv, _r) and the all-or-nothing copy.
