@@ -70,3 +70,19 @@ def test_input_check_fast_path_gives_the_plain_message() -> None:
     s._store["q"][:] = 0.0
     s._store["q"][2] = math.nan
     assert s._check_inputs(("q",), 2.0) == "input q[3] = nan at t = 2.0 is not finite; step discarded"
+
+
+def test_the_timing_script_runs() -> None:
+    """tests/slave_timing.py (the per-step measurement of docs/fmu.md) on a few steps: every figure is there."""
+    from riapc.control import native
+
+    if not native.available():
+        pytest.skip("riapc._native is not built")
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import slave_timing
+
+    r = slave_timing.slave_step_times("riapc", steps=20)
+    assert set(r) == {"controller", "plant"}
+    for row in r.values():
+        assert row["whole_median_us"] >= row["python_median_us"] and row["compiled_median_us"] > 0.0
+    assert set(slave_timing.plant_step_cost(blocks=2, per_block=3)) == {"step_us", "publish_us", "publish_without_ee_us"}
