@@ -154,3 +154,21 @@ def test_ctrl_c_stops_every_worker_and_writes_no_summary(tmp_path: Path) -> None
     assert not [p for p in alive if _still_running(p)], alive
     left = sorted(p.name for p in out.iterdir()) if out.exists() else []
     assert "summary.json" not in left and "summary.md" not in left and not [n for n in left if n.endswith(".tmp")], left
+
+
+def test_an_interrupted_batch_leaves_no_half_written_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The workers write the CSVs and figures (issue 22); stopped by Ctrl-C mid-write (Pool.terminate:
+    SIGTERM, no clean-up of their own), their temporaries are removed by the parent."""
+    out = tmp_path / "out"
+
+    def interrupted(*args: object, **kwargs: object) -> None:
+        out.mkdir(parents=True, exist_ok=True)
+        for name in (".nominal_lq.csv.abc123.tmp", ".nominal_link2.png.def456.tmp"):
+            (out / name).write_text("half")
+        (out / "mine.tmp").write_text("not riapc's")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(run, "run_batch", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        run.run_scenarios(run.load_scenarios(["nominal"], *SPAN), ["lq"], out, engine="library", progress=False, jobs=2)
+    assert sorted(p.name for p in out.iterdir()) == ["mine.tmp"]

@@ -94,6 +94,7 @@ def run_batch(
     jobs: int = 1,
     on_progress: Callable[[int, int], None] | None = None,
     workers: Workers | None = None,
+    each: Callable[[int, Outcome], None] | None = None,
 ) -> None:
     """Run every ``(scenario, controller)`` of ``items``, and the jobs that their results ask for.
 
@@ -110,6 +111,9 @@ def run_batch(
         ``on_progress(i, done_steps)`` in this process while run ``i`` goes on.
     workers : Workers, optional
         Workers started before (then ``jobs`` is not read); closed here.
+    each : callable, optional
+        ``each(i, outcome)`` where run ``i`` ran, before ``on_result`` (picklable: e.g. writing the
+        run's CSV on its worker, so that this process is free to hand out the next task).
 
     Raises
     ------
@@ -119,12 +123,12 @@ def run_batch(
         Ctrl-C: every worker is terminated, no further ``on_result``.
     """
     if workers is None and (jobs <= 1 or len(items) <= 1):
-        _serial(items, engine, on_result, on_progress)
+        _serial(items, engine, on_result, on_progress, each)
         return
     try:
         if workers is None:
             workers = Workers(min(int(jobs), len(items)))
-        _parallel(items, engine, on_result, on_progress, workers)
+        _parallel(items, engine, on_result, on_progress, workers, each)
     except BaseException:
         if workers is not None:
             workers.terminate()
@@ -134,12 +138,15 @@ def run_batch(
 
 def _serial(items: Sequence[tuple[Scenario, str]], engine: EngineSpec,
             on_result: Callable[[int, Outcome], Sequence[Job] | None],
-            on_progress: Callable[[int, int], None] | None) -> None:
+            on_progress: Callable[[int, int], None] | None, each: Callable[[int, Outcome], None] | None) -> None:
     eng = engine.make()
     try:
         for i, (sc, name) in enumerate(items):
             progress = None if on_progress is None else (lambda done, total, i=i: on_progress(i, done))
-            for fn, args, done in on_result(i, run_one(eng, sc, name, progress)) or ():
+            outcome = run_one(eng, sc, name, progress)
+            if each is not None:
+                each(i, outcome)
+            for fn, args, done in on_result(i, outcome) or ():
                 done(fn(*args))
     finally:
         eng.close()
@@ -147,7 +154,8 @@ def _serial(items: Sequence[tuple[Scenario, str]], engine: EngineSpec,
 
 def _parallel(items: Sequence[tuple[Scenario, str]], engine: EngineSpec,
               on_result: Callable[[int, Outcome], Sequence[Job] | None],
-              on_progress: Callable[[int, int], None] | None, workers: Workers) -> None:
+              on_progress: Callable[[int, int], None] | None, workers: Workers,
+              each: Callable[[int, Outcome], None] | None) -> None:
     defaults = trajectory.computed_defaults()  # pickled with each scenario: a shared reference goes once
     report = on_progress is not None
     runs = collections.deque(range(len(items)))
@@ -170,7 +178,7 @@ def _parallel(items: Sequence[tuple[Scenario, str]], engine: EngineSpec,
                 submit(_call, (fn, args), (None, done))
             else:
                 i = runs.popleft()
-                submit(_work, (i, *items[i], engine, defaults, report), (i, None))
+                submit(_work, (i, *items[i], engine, defaults, report, each), (i, None))
         try:
             task, ok, value = ended.get(timeout=POLL_S)
         except queue_mod.Empty:
@@ -218,11 +226,15 @@ def _engine(spec: EngineSpec) -> Engine:
     return _WORKER["engine"]
 
 
-def _work(i: int, sc: Scenario, name: str, spec: EngineSpec, defaults: dict[Any, Any], report: bool) -> Outcome:
+def _work(i: int, sc: Scenario, name: str, spec: EngineSpec, defaults: dict[Any, Any], report: bool,
+          each: Callable[[int, Outcome], None] | None) -> Outcome:
     trajectory.prime_defaults(defaults)  # the parent's built-in references: no IK solved again
     messages = _WORKER["messages"]
     progress = (lambda done, total: messages.put((i, done))) if report else None
-    return run_one(_engine(spec), sc, name, progress)
+    outcome = run_one(_engine(spec), sc, name, progress)
+    if each is not None:
+        each(i, outcome)
+    return outcome
 
 
 def _call(fn: Callable[..., Any], args: tuple[Any, ...]) -> Any:

@@ -254,8 +254,7 @@ def _run_scenarios(scenarios: Sequence[scen.Scenario | str | Path] | None, contr
                 for k, fs in ready for j, f in enumerate(fs)]
 
     def finished(i: int, res: Outcome) -> list[Job]:
-        write_atomic(out / f"{items[i][0].name}_{tags[i]}.csv", trace_table(res.trace))
-        done[i] = res
+        done[i] = res  # its CSV is written (by _TraceCsv, where it ran)
         display.finish(i, res.status)
         if res.diverged:
             print(f"riapc run: {labels[i]} diverged: {res.error} (partial trace kept)", file=sys.stderr)
@@ -267,7 +266,13 @@ def _run_scenarios(scenarios: Sequence[scen.Scenario | str | Path] | None, contr
         workers.terminate()
         workers = None
     try:
-        run_batch(items, spec, finished, jobs=jobs, on_progress=display.update if progress else None, workers=workers)
+        run_batch(items, spec, finished, jobs=jobs, on_progress=display.update if progress else None, workers=workers,
+                  each=_TraceCsv(tuple(out / f"{sc.name}_{tag}.csv" for (sc, _), tag in zip(items, tags))))
+    except BaseException:  # Ctrl-C, a run that could not be set up: the workers were stopped, maybe mid-write
+        for pattern in (".*.csv.*.tmp", ".*.png.*.tmp"):  # riapc.store.atomic's temporaries of the CSVs and figures
+            for tmp in out.glob(pattern):
+                tmp.unlink(missing_ok=True)
+        raise
     finally:
         display.close()
     doc: dict[str, Any] = {"engine": engine, "fmu": kind, "fmi_version": version, "provenance": provenance(), "out": str(out), "runs": [],
@@ -284,6 +289,16 @@ def _run_scenarios(scenarios: Sequence[scen.Scenario | str | Path] | None, contr
     write_atomic(out / "summary.md", format_summary(doc) + "\n\n" + format_timing(doc["time_s"], len(items), doc["jobs"]) + "\n")
     write_atomic(out / "summary.json", json.dumps(json_safe(doc), indent=2))
     return doc
+
+
+@dataclasses.dataclass(frozen=True)
+class _TraceCsv:
+    """Writes run ``i``'s trace (:func:`riapc.report.tables.trace_table`) to ``paths[i]``, on the worker that ran it."""
+
+    paths: tuple[Path, ...]
+
+    def __call__(self, i: int, outcome: Outcome) -> None:
+        write_atomic(self.paths[i], trace_table(outcome.trace))
 
 
 def main(args: argparse.Namespace) -> int:
