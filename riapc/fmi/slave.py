@@ -103,9 +103,9 @@ class TableSlave(StateMixin):
                 if var.type == "Real" and var.causality == "input":
                     self._real_inputs[vr] = (arr, i)
         # Per-call plans of the hot path, built on first use (the store's arrays never move):
-        # _check_inputs' (array, scale) pairs per name tuple, _get's (array, start, stop) runs per vr tuple.
+        # _check_inputs' (array, scale) pairs per name tuple, _get's runs (views of the arrays) per vr tuple.
         self._input_plans: dict[tuple[str, ...], tuple[tuple[np.ndarray, float | None], ...]] = {}
-        self._get_plans: dict[tuple[str, tuple[int, ...]], tuple[tuple[np.ndarray, int, int], ...]] = {}
+        self._get_plans: dict[tuple[str, tuple[int, ...]], tuple[np.ndarray, ...]] = {}
         self._phase = "instantiated"
         self._start_time = 0.0
         self._init_error: str | None = "fmi2ExitInitializationMode has not succeeded"
@@ -208,8 +208,9 @@ class TableSlave(StateMixin):
     def _refuse(self, call: str, vr: Any, why: str) -> None:
         self._log(f"{call}: value reference {vr!r} refused ({why}); nothing was changed")
 
-    def _get_plan(self, type_: str, vrs: tuple[int, ...]) -> tuple[tuple[np.ndarray, int, int], ...] | None:
-        """``vrs`` as runs ``(array, start, stop)`` of consecutive elements (None: not all of ``type_``)."""
+    def _get_plan(self, type_: str, vrs: tuple[int, ...]) -> tuple[np.ndarray, ...] | None:
+        """``vrs`` as runs of consecutive elements of the store's arrays, each a view made once (a
+        whole array: the array itself); None when one is unknown or not of ``type_``."""
         runs: list[list[Any]] = []
         for vr in vrs:
             if not (type(vr) is int and 0 <= vr < len(self._spec)):
@@ -221,7 +222,7 @@ class TableSlave(StateMixin):
                 runs[-1][2] = i + 1
             else:
                 runs.append([arr, i, i + 1])
-        return tuple((a, i, j) for a, i, j in runs)
+        return tuple(a if (i, j) == (0, a.size) else a[i:j] for a, i, j in runs)
 
     def _get(self, type_: str, vrs: Sequence[int]) -> list[Any]:
         if type_ != "String":  # the hot path: the same vrs every step, read as whole runs (tolist: Python floats, ints, bools)
@@ -234,8 +235,8 @@ class TableSlave(StateMixin):
                         self._get_plans[key] = plan
                 if plan is not None:
                     out: list[Any] = []
-                    for arr, i, j in plan:
-                        out += arr[i:j].tolist()
+                    for run in plan:
+                        out += run.tolist()
                     return out
             except Exception:  # noqa: BLE001 - anything odd: the paths below
                 pass
