@@ -61,8 +61,11 @@ class EngineSpec:
 
 
 class Workers:
-    """``count`` worker processes (spawned now: their start and imports overlap what the caller does
-    next, e.g. computing the references), for one :func:`run_batch`.
+    """``count`` worker processes (spawned now), for one :func:`run_batch`.
+
+    A caller may start them before its own setup; ``riapc run`` does not: started while it computes
+    the references, their imports competed with it for the cores and the job was no faster
+    (measured, docs/cache.md).
 
     :func:`run_batch` closes them (joined when the batch ended, terminated on an error or Ctrl-C);
     a caller that does not get that far calls :meth:`terminate`.

@@ -26,7 +26,7 @@ from typing import Any, Sequence
 from riapc.control import catalogue, schema
 from riapc.errors import FmuScenarioError, RunnerError
 from riapc.experiments import scenario as scen
-from riapc.experiments.batch import EngineSpec, Job, Workers, run_batch
+from riapc.experiments.batch import EngineSpec, Job, run_batch
 from riapc.experiments.engines import ENGINES, Outcome, steps_of
 from riapc.experiments.fmus import ensure_fmus, fmi_version_of, fmu_kind, fmu_parameters, fmu_variable_names
 from riapc.experiments.provenance import provenance, run_provenance
@@ -130,7 +130,6 @@ def run_scenarios(
     fmu: str = "python",
     laps: Laps | None = None,
     fmi_version: int = 2,
-    workers: Workers | None = None,
 ) -> dict[str, Any]:
     """Run every controller on each scenario and write the results into ``out``.
 
@@ -162,9 +161,6 @@ def run_scenarios(
     laps : Laps, optional
         The caller's lap timer (:class:`riapc.report.timing.Laps`, started before it loaded the
         scenarios); default one started here.
-    workers : Workers, optional
-        Worker processes the caller started before loading the scenarios (:func:`main`), used when
-        they are ``min(jobs, runs)``, else terminated; closed either way.
 
     Returns
     -------
@@ -186,19 +182,6 @@ def run_scenarios(
     ScenarioError, RunnerError, FmuScenarioError
         Before anything is run or written (also for an ``out`` that cannot be written).
     """
-    try:
-        return _run_scenarios(scenarios, controllers, out, engine, progress, figures, fmus, jobs, fmu, laps, fmi_version,
-                              workers)
-    except BaseException:
-        if workers is not None:
-            workers.terminate()  # not started, or refused before the runs (run_batch terminates its own)
-        raise
-
-
-def _run_scenarios(scenarios: Sequence[scen.Scenario | str | Path] | None, controllers: Sequence[str] | None,
-                   out: str | Path, engine: str, progress: bool, figures: bool,
-                   fmus: tuple[str | Path, str | Path] | None, jobs: int, fmu: str, laps: Laps | None, fmi_version: int,
-                   workers: Workers | None) -> dict[str, Any]:
     wall = time.perf_counter()
     laps = laps if laps is not None else Laps()
     if engine not in ENGINES:
@@ -262,11 +245,8 @@ def _run_scenarios(scenarios: Sequence[scen.Scenario | str | Path] | None, contr
             laps.mark("runs")  # the figures drawn until now were drawn by idle workers during the runs
         return figure_jobs(i) if figures else []
 
-    if workers is not None and workers.count != min(jobs, len(items)):
-        workers.terminate()
-        workers = None
     try:
-        run_batch(items, spec, finished, jobs=jobs, on_progress=display.update if progress else None, workers=workers,
+        run_batch(items, spec, finished, jobs=jobs, on_progress=display.update if progress else None,
                   each=_TraceCsv(tuple(out / f"{sc.name}_{tag}.csv" for (sc, _), tag in zip(items, tags))))
     except BaseException:  # Ctrl-C, a run that could not be set up: the workers were stopped, maybe mid-write
         for pattern in (".*.csv.*.tmp", ".*.png.*.tmp"):  # riapc.store.atomic's temporaries of the CSVs and figures
@@ -312,38 +292,6 @@ def main(args: argparse.Namespace) -> int:
     jobs = getattr(args, "jobs", None)
     jobs = default_jobs() if jobs is None else jobs
     fmu = getattr(args, "fmu", "python")
-    # the worker processes start (interpreters, imports) while this one computes the references; the
-    # FMUs are found or built after them (ensure_fmus: each build reads the reference from the user cache)
-    count = _runs_ahead(args.scenario or DEFAULT_SCENARIOS, args.controller, jobs)
-    workers = Workers(count) if count > 1 else None
-    try:
-        return _main(args, laps, jobs, fmu, workers)
-    except BaseException:
-        if workers is not None:
-            workers.terminate()
-        raise
-
-
-def _runs_ahead(names: Sequence[str | Path], controllers: Sequence[str] | None, jobs: int) -> int:
-    """The worker processes ``riapc run`` will use, ``min(jobs, runs)``, counted from the scenario files
-    before they are loaded (their references take seconds); 0 when that count is not certain (then
-    :func:`run_batch` starts them after the references)."""
-    if jobs <= 1:
-        return 0
-    runs = 0
-    try:
-        for name in names:
-            doc = scen.parse_toml(scen.resolve(name).read_text(), str(name))
-            tables = doc.get("variant", [])
-            named = doc.get("scenario", {}).get("controllers")
-            runs += len(controllers) if controllers else (len(named) if named is not None else
-                                                          0 if tables else len(catalogue.default_names())) + len(tables)
-    except Exception:  # any problem is load_scenarios' to report, in its own words
-        return 0
-    return min(jobs, runs)
-
-
-def _main(args: argparse.Namespace, laps: Laps, jobs: int, fmu: str, workers: Workers | None) -> int:
     scenarios = load_scenarios(args.scenario or None, getattr(args, "t_start", None), getattr(args, "t_stop", None))
     changes = {}
     if getattr(args, "interpolation", None):  # core = "auto" (the default) runs the tail on the numpy core
@@ -367,8 +315,7 @@ def _main(args: argparse.Namespace, laps: Laps, jobs: int, fmu: str, workers: Wo
                                            "implements lm only; use --fmu python or --engine library "
                                            f"(scenario {sc.name!r}, variant {v.label!r})")
     doc = run_scenarios(scenarios, args.controller, Path(args.out), engine=args.engine, progress=not args.quiet,
-                        jobs=jobs, fmu=fmu, laps=laps, fmi_version=int(getattr(args, "fmi_version", 2)),
-                        workers=workers)
+                        jobs=jobs, fmu=fmu, laps=laps, fmi_version=int(getattr(args, "fmi_version", 2)))
     print(format_summary(doc))
     out = Path(args.out)
     print(f"wrote {out / 'summary.json'}, {out / 'summary.md'}, {len(doc['files'])} CSV and {len(doc['figures'])} PNG files into {out}")
