@@ -1,5 +1,6 @@
 """The bounded gain update: no QZ after the first step, a capped Newton loop, flagged (never silent)
-inexact steps, kept gains when a Newton step meets an unstable closed loop, BLAS pinned to one thread.
+inexact steps, an exact restart (kept gains when it fails) when a Newton step meets an unstable
+closed loop, BLAS pinned to one thread.
 
 ``python tests/test_control_gains.py`` prints the measurements of docs/derivations.md section 6
 (Newton residuals and iterations against the jump size, and what the iterations cost)."""
@@ -129,29 +130,70 @@ def test_a_larger_cap_converges(model, ref):
     assert info.gain_iterations == 10 and not info.gain_flagged
 
 
-def test_unstable_closed_loop_keeps_the_previous_gains(model, ref):
+def _exact_gains(c):
+    """(2, n, 2n): the restart's gains on the controller's last (A, B), computed as the update does."""
+    A, B = c.model_matrices
+    w = lq_ml_weights(c.settings)
+    P = np.stack([riccati.solve_dare(A, B, w.Q[i], w.R[i]) for i in range(2)])
+    return riccati.lq_gain(np.stack([A, A]), np.stack([B, B]), P, w.R[:2])
+
+
+def test_unstable_closed_loop_restarts_from_the_exact_dare(model, ref, monkeypatch):
     """A warm start whose gain does not stabilise the new model (here P = 0: the open loop, whose
-    gravity and integrator modes are not Schur stable): no exception, the previous gains are kept
-    and the step is flagged."""
+    gravity and integrator modes are not Schur stable): no exception, the update restarts from
+    scipy's DARE (one QZ solve per problem), and the next update is warm again."""
+    calls = []
+    real = scipy.linalg.solve_discrete_are
+
+    def counting(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    c = make_controller("riapc", model, ref)
+    _run_to_jump(c, ref)
+    st = c.get_state()
+    st.P[:] = 0.0
+    c.set_state(st)
+    monkeypatch.setattr(scipy.linalg, "solve_discrete_are", counting)
+    tau, info = _jump_step(c, ref, 0.0)
+    K = np.stack(c.gains)
+    assert np.array_equal(K, _exact_gains(c))  # the same computation, the same bits
+    del calls[2:]  # _exact_gains' own two
+    assert np.all(np.isfinite(tau))
+    assert info.exact_gains and not info.gain_flagged and len(calls) == 2 and c.state.exact_solves == 2
+    assert info.gain_residual <= c.settings.gain_tolerance
+    k = ref.index(JUMP_T) + 1
+    _, info = c.step(ref.t[k], ref.q[k], ref.qd[k])
+    assert not info.exact_gains and info.gain_iterations >= 1 and not info.gain_flagged and len(calls) == 2
+
+
+def test_unstable_closed_loop_keeps_the_previous_gains_when_the_restart_fails(model, ref, monkeypatch):
+    """As above, but the exact DARE fails too: the previous gains are kept and the step is flagged."""
     c = make_controller("riapc", model, ref)
     _run_to_jump(c, ref)
     st = c.get_state()
     K_prev = st.K.copy()
     st.P[:] = 0.0
     c.set_state(st)
+
+    def no_dare(*args):
+        raise riccati.RiccatiError("DARE has no stabilising solution")
+
+    monkeypatch.setattr(riccati, "solve_dare", no_dare)
     tau, info = _jump_step(c, ref, 0.0)
     assert np.all(np.isfinite(tau))
-    assert info.gain_flagged and info.gain_iterations == 0
-    assert np.array_equal(c.state.K, K_prev)
+    assert info.gain_flagged and info.gain_iterations == 0 and not info.exact_gains
+    assert np.array_equal(c.state.K, K_prev) and c.state.exact_solves == 1
     assert not info.gain_residual <= c.settings.gain_tolerance  # inf: P = 0 has no relative residual
     A, B = c.model_matrices
     assert np.allclose(c._Phi, A - B @ K_prev, rtol=0, atol=0)  # predictions use the kept gains
 
 
-def test_failure_in_a_later_newton_step_keeps_the_start(model, ref, monkeypatch):
+def test_failure_in_a_later_newton_step_restarts_once(model, ref, monkeypatch):
+    """A later Newton step fails: the exact restart; a step failing after the restart keeps its start
+    (the restart's exact gains), flagged."""
     c = make_controller("riapc", model, ref)
     _run_to_jump(c, ref)
-    K_prev = c.state.K.copy()
     real = riccati.newton_step
     calls = []
 
@@ -163,10 +205,23 @@ def test_failure_in_a_later_newton_step_keeps_the_start(model, ref, monkeypatch)
 
     monkeypatch.setattr(riccati, "newton_step", second_fails)
     _, info = _jump_step(c, ref, 0.2)
-    assert info.gain_flagged and info.gain_iterations == 1
-    assert np.array_equal(c.state.K, K_prev)
+    assert info.exact_gains and not info.gain_flagged and info.gain_iterations >= 1
+    assert c.state.exact_solves == 2
+
+    def all_fail(*args, **kwargs):
+        raise riccati.RiccatiError("closed loop Phi = A - B K is not Schur stable")
+
+    # the restart's DARE residual is then forced above the tolerance, so a Newton step follows it
+    monkeypatch.setattr(riccati, "newton_step", all_fail)
+    real_dare = riccati.solve_dare
+    monkeypatch.setattr(riccati, "solve_dare", lambda A, B, Q, R: real_dare(A, B, Q, R) * (1 + 1e-6))
+    k = ref.index(JUMP_T) + 1
+    _, info = c.step(ref.t[k], ref.q[k], ref.qd[k])
+    assert info.gain_flagged and info.gain_iterations == 0 and info.exact_gains
+    assert np.array_equal(np.stack(c.gains), _exact_gains(c))  # kept: the restart's, the same bits
     monkeypatch.setattr(riccati, "newton_step", real)
-    _, info = c.step(ref.t[ref.index(JUMP_T) + 1], ref.q[ref.index(JUMP_T) + 1], ref.qd[ref.index(JUMP_T) + 1])
+    monkeypatch.setattr(riccati, "solve_dare", real_dare)
+    _, info = c.step(ref.t[k + 1], ref.q[k + 1], ref.qd[k + 1])
     assert not info.gain_flagged
 
 

@@ -359,8 +359,9 @@ class ControllerImpl final : public Controller {
   // P^(0): the exact DARE on the first update after a reset (numpy: scipy's QZ; here the SDA),
   // else the held P of the previous update; then up to newton_max_iterations batched warm
   // Newton-Kleinman steps on the problems whose residual is not yet <= gain_tolerance (a warm
-  // update always takes one); a failed step keeps its problems' start gains and flags the update,
-  // as does the cap with a residual above the tolerance.  Phi_i = A - B K_i.
+  // update always takes one); a failed warm step restarts its problems from the exact DARE (once
+  // per update); a failed step after that (or a failed restart) keeps its problems' start gains and
+  // flags the update, as does the cap with a residual above the tolerance.  Phi_i = A - B K_i.
   GainReport update_model(const double* q, const double* v, const double* tau_n) {
     lin_->discrete(q, v, tau_n, A_, B_);
     const double inf = std::numeric_limits<double>::infinity();
@@ -381,6 +382,8 @@ class ControllerImpl final : public Controller {
     }
     bool active[2] = {!(res[0] <= s_.gain_tolerance), g_ > 1 && !(res[1] <= s_.gain_tolerance)};
     bool failed = false;
+    bool restarted = exact;  // the exact restart below: at most once per update, never after the exact start
+    bool restart = false;    // it was made
     int iterations = 0;
     while (iterations < s_.newton_max_iter && (active[0] || active[1])) {
       int sel[2], m = 0;
@@ -394,8 +397,38 @@ class ControllerImpl final : public Controller {
       } catch (const RiccatiError&) {
         ok = false;
       }
+      if (!ok && !restarted) {
+        // A - B K_i is not Schur stable (or singular): the warm start no longer stabilises (A, B).
+        // Once per update, these problems restart from the exact DARE (the SDA, as after a reset);
+        // if that fails too, or a later step fails, they keep their start gains (gains.py).
+        restarted = true;
+        bool solved = true;
+        for (int i = 0; i < m && solved; ++i) {
+          const int k = sel[i];
+          try {
+            sda_dare(A_, B_, qd_[k], rd_[k], Pn_[k]);
+          } catch (const RiccatiError&) {
+            solved = false;
+            break;
+          }
+          solved = gain(Pn_[k], k, Kn_[k], BtPA_[k]);
+          if (solved) r[k] = dare_residual(A_, Pn_[k], qd_[k], BtPA_[k], Kn_[k], W1_, W2_);
+        }
+        if (solved) {
+          ++exact_solves_;
+          restart = true;
+          for (int i = 0; i < m; ++i) {
+            const int k = sel[i];
+            P_[k] = P0_[k] = Pn_[k];
+            K_[k] = K0_[k] = Kn_[k];
+            res[k] = r[k];
+            active[k] = !(r[k] <= s_.gain_tolerance);
+          }
+          continue;
+        }
+      }
       if (!ok) {
-        // A - B K_i is not Schur stable (or singular): keep the start gains of these problems.
+        // Keep the start gains of these problems.
         for (int i = 0; i < m; ++i) {
           const int k = sel[i];
           P_[k] = P0_[k];
@@ -422,7 +455,7 @@ class ControllerImpl final : public Controller {
     gain_flagged_ = flagged;
     flagged_updates_ += flagged ? 1 : 0;
     for (int k = 0; k < g_; ++k) closed_loop(k);
-    return {exact, iterations, worst, flagged};
+    return {exact || restart, iterations, worst, flagged};
   }
 
   void check_table(const Schedule& t) const {

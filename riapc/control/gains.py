@@ -14,10 +14,14 @@ One update (``GainUpdater.update``; the bounded step, ``docs/derivations.md`` se
    (:func:`riapc.control.riccati.newton_step`), each warm-started from the last, on the problems
    whose relative DARE residual is not yet :math:`\le` ``gain_tolerance`` (a warm update always
    takes at least one);
-4. a problem whose Newton step fails (its closed loop :math:`A - BK` is not Schur stable, so the
-   Lyapunov series diverges) keeps its start :math:`P_i^{(0)}, K_i^{(0)}` (for a warm update: the
-   previous update's gains) and the update is *flagged*, as it is when the cap is reached with a
-   residual above the tolerance; never an exception, never silently inexact;
+4. a problem whose warm Newton step fails (the held gain no longer stabilises the new
+   :math:`(A, B)`: :math:`A - BK` is not Schur stable, so the Lyapunov series diverges) restarts,
+   once per update, from scipy's DARE (a QZ solve, as after a reset; the report says ``exact``),
+   and the Newton steps go on from there; without it a held gain that stopped stabilising would be
+   the next update's start again, and every later update would fail the same way (issue 22's
+   Panda jump).  A problem whose step fails after that, or whose exact solve fails, keeps its start
+   :math:`P_i^{(0)}, K_i^{(0)}` and the update is *flagged*, as it is when the cap is reached with
+   a residual above the tolerance; never an exception, never silently inexact;
 5. :math:`\Phi_i = A - B K_i`.
 """
 
@@ -41,14 +45,15 @@ class GainReport(NamedTuple):
     """What one gain update did."""
 
     exact: bool
-    """scipy's DARE (QZ) was solved: the first update after a reset only."""
+    """scipy's DARE (QZ) was solved: the first update after a reset, and a warm update whose
+    Newton step met a closed loop that is not Schur stable (the restart)."""
     iterations: int
     """Warm Newton-Kleinman steps taken (0 <= iterations <= newton_max_iterations)."""
     residual: float
     """Largest relative Frobenius DARE residual of the gains now in use [-]."""
     flagged: bool
-    """The residual is above gain_tolerance (cap reached), or a Newton step failed and the start
-    gains were kept."""
+    """The residual is above gain_tolerance (cap reached), or a Newton step (or the exact restart)
+    failed and the start gains were kept."""
 
 
 class GainUpdater:
@@ -116,6 +121,8 @@ class GainUpdater:
             todo = np.arange(self.g)  # a warm update takes at least one Newton step
         P0, K0 = P, K  # the start, never written in place below
         failed = False
+        restarted = exact  # the exact restart below: at most once per update, never after the exact start
+        restart = False  # it was made
         iterations = 0
         while iterations < self.max_iterations and todo.size:
             sel = slice(None) if todo.size == self.g else todo
@@ -123,8 +130,25 @@ class GainUpdater:
                 P_i, K_i, r_i, doublings = riccati.newton_step(A[sel], B[sel], Q[sel], R[sel], P[sel],
                                                                max(st.doublings - 1, 0))
             except (riccati.RiccatiError, np.linalg.LinAlgError):
-                # A - B K_i is not Schur stable (or singular): these problems keep their start gains.
+                # A - B K_i is not Schur stable (or singular): the warm start no longer stabilises
+                # (A, B).  Once per update, these problems restart from the exact DARE (a QZ solve,
+                # as after a reset); if that fails too, or a later step fails, they keep their start gains.
                 P, K, res = P.copy(), K.copy(), res.copy()
+                idx = np.arange(self.g)[sel]
+                if not restarted:
+                    restarted = True
+                    try:
+                        P[idx] = [riccati.solve_dare(A[i], B[i], Q[i], R[i]) for i in idx]
+                        K[idx] = riccati.lq_gain(A[idx], B[idx], P[idx], R[idx])
+                    except (riccati.RiccatiError, np.linalg.LinAlgError):
+                        pass
+                    else:
+                        st.exact_solves += 1
+                        restart = True
+                        res[idx] = riccati.dare_residual(A[idx], B[idx], Q[idx], R[idx], P[idx])
+                        P0, K0 = P, K  # the start of these problems is now their exact solution
+                        todo = np.flatnonzero(~(res <= self.tolerance))
+                        continue
                 P[sel], K[sel] = P0[sel], K0[sel]
                 res[sel] = riccati.dare_residual(A[sel], B[sel], Q[sel], R[sel], P0[sel])
                 failed = True
@@ -144,4 +168,4 @@ class GainUpdater:
         st.gain_flagged = flagged
         st.flagged_updates += flagged
         np.subtract(A, B @ K, out=Phi)
-        return GainReport(exact, iterations, st.gain_residual, flagged)
+        return GainReport(exact or restart, iterations, st.gain_residual, flagged)

@@ -38,7 +38,9 @@ class StepInfo(NamedTuple):
     violation: float
     """Largest normalised constraint violation of the LP at alpha (<= 0 when feasible)."""
     exact_gains: bool
-    """True when this step solved the DAREs by scipy's QZ solver (only the first update after a reset)."""
+    """True when this step solved the DAREs exactly (numpy: scipy's QZ; native: the SDA): the first
+    update after a reset, and an update whose warm Newton step met a closed loop that is not Schur
+    stable (the restart, :mod:`riapc.control.gains`)."""
     gain_iterations: int
     """Warm Newton-Kleinman steps this step's gain update took (0: no update this step, or the
     first update's exact DARE was already within ``gain_tolerance``) [-]."""
@@ -47,7 +49,8 @@ class StepInfo(NamedTuple):
     (the largest over LQ and ML) [-]."""
     gain_flagged: bool
     """True when the gains in use are not within ``gain_tolerance``: the Newton cap was reached, or
-    a Newton step met a closed loop that is not Schur stable and the previous gains were kept."""
+    a Newton step met a closed loop that is not Schur stable, the exact restart could not help and
+    the previous gains were kept."""
     compute_s: float
     """Wall time of the step [s]."""
     lam_tail: float = 0.0

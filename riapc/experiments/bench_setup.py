@@ -163,9 +163,11 @@ def _generic(name: str, model: pin.Model, quick: bool) -> Arm:
     """A Panda: mid-range pose, arm joints on a 0.3 rad sine of period 2 s, a 0.02 rad jump of joints 2-3.
 
     The jump is ten times smaller than the PUMA-560's: from 0.05 rad on, the warm Newton step of the
-    gain update meets an unstable closed loop on the Panda (generic settings) and every later update
-    stays flagged with the held gains (0 Newton steps), which would time a cheaper step than the
-    controller's normal one.
+    gain update meets an unstable closed loop on the Panda (generic settings).  Before issue 22's fix
+    every later update then stayed flagged with the held gains (0 Newton steps), a cheaper step than
+    the controller's normal one; now that update restarts from the exact DARE and the later ones are
+    warm again (:mod:`riapc.control.gains`), but the jump stays at 0.02 rad, the size of the recorded
+    bench runs.
     """
     n, h = model.nv, 0.001
     span = 0.15 if quick else 1.55

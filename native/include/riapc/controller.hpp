@@ -43,7 +43,8 @@ struct StepResult {
   std::vector<double> tau_robust;    // (n) robust term (12) [N m]
   std::vector<double> tau_nominal;   // (n) tau_N,k [N m]
   double violation = 0.0;        // LP violation at alpha (NaN without the LP)
-  bool exact_gains = false;      // this step solved the DAREs from scratch (first update after a reset)
+  bool exact_gains = false;      // this step solved the DAREs from scratch (first update after a reset,
+                                 // or the restart after a failed warm Newton step)
   int gain_iterations = 0;       // warm Newton-Kleinman steps of this step's gain update
   double gain_residual = 0.0;    // relative DARE residual of the gains in use (max over LQ, ML)
   bool gain_flagged = false;     // the gains in use missed gain_tolerance (cap reached, or a step failed)
