@@ -191,6 +191,19 @@ def test_key_is_unambiguous() -> None:
         cache.path_of("reference", "../../etc/passwd")
 
 
+def test_key_covers_the_library_versions(monkeypatch) -> None:
+    """Every kind's key changes with numpy's, SciPy's or Pinocchio's version (their arithmetic is in the results)."""
+    import pinocchio
+    import scipy
+
+    before = cache.key("any kind")
+    for module in (np, scipy, pinocchio):
+        with monkeypatch.context() as m:
+            m.setattr(module, "__version__", "0.0.1-other")
+            assert cache.key("any kind") != before
+    assert cache.key("any kind") == before
+
+
 def test_round_trip_of_arrays(cache_dir) -> None:
     key = cache.key("test")
     arrays = {"a": np.arange(6.0).reshape(2, 3), "i": np.arange(4, dtype=np.int64), "empty": np.zeros((0, 3))}

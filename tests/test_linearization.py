@@ -7,6 +7,9 @@ from the same inputs are compared to the bit.
 
 from __future__ import annotations
 
+import os
+import time
+
 import numpy as np
 import pytest
 import scipy.linalg
@@ -333,12 +336,18 @@ def test_c_host_runs_reference_like_the_fmpy_master(native, tmp_path):
 
 
 def test_cache_keeps_the_most_recent_tables(puma, ref, cache_dir, monkeypatch):
-    """Only schedule.MAX_KEPT tables stay; the one just used is never the one deleted."""
+    """Only schedule.MAX_KEPT tables stay: the one just written and the most recently used others,
+    whatever the clocks say (the mtimes are set here: the older tables lie in the future, a skew)."""
     monkeypatch.setattr(schedule, "MAX_KEPT", 2)
     short = _slice(ref, 0, 20)
-    for f in (1e3, 1e4, 1e5):
+    factors = (1e3, 1e4, 1e5)
+    paths = [cache.path_of(schedule.KIND, schedule.cache_key(puma, short, NUMPY.replace(ml_input_factor=f), 2, False))
+             for f in factors]
+    future = time.time() + 3600.0
+    for i, f in enumerate(factors):
         schedule.table(puma, short, NUMPY.replace(ml_input_factor=f), 2)
-    kept = sorted((cache_dir / schedule.KIND).glob("*.bin"))
-    assert len(kept) == 2
-    newest = schedule.cache_key(puma, short, NUMPY.replace(ml_input_factor=1e5), 2, False)
-    assert cache.load(schedule.KIND, newest) is not None
+        if i < 2:
+            os.utime(paths[i], (future + i, future + i))  # 1e3 older than 1e4, both newer than 1e5's write
+    kept = set((cache_dir / schedule.KIND).glob("*.bin"))
+    assert kept == {paths[1], paths[2]}  # the new table stays, 1e3 (the least recently used) goes
+    assert cache.load(schedule.KIND, schedule.cache_key(puma, short, NUMPY.replace(ml_input_factor=1e5), 2, False)) is not None

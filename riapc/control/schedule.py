@@ -15,9 +15,9 @@ the nearest sample; a time outside the reference is the usual error), forms the 
 :math:`\Phi_i = A_k - B_k K_{i,k}` (one product per gain, 12x12x6 flops: cheaper to recompute than to
 store), and does the predictions, the LP (11) and the robust term as before.  Storing A, B and K
 (not Phi, not powers of Phi) keeps a row at (2n)^2 + 2n^2 + g 2n^2 numbers: 360 float64 = 2880 B
-for RIAPC on six joints.
+of arrays for RIAPC on six joints (2,889 B with the row's residual and flag, measured).
 
-How a table is computed (the same in the C++ core, ``native/src/schedule.cpp``): the reference is cut
+How a table is computed (the same in the C++ core, ``native/src/schedule_impl.hpp``): the reference is cut
 into chunks of :data:`CHUNK` samples at fixed boundaries; each chunk starts from a fresh state (the
 exact DARE at its first sample) and runs the controller's own bounded gain update
 (:class:`riapc.control.gains.GainUpdater`: warm Newton-Kleinman steps up to
@@ -33,8 +33,6 @@ corrupt; ``RIAPC_NO_CACHE=1`` turns it off; the :data:`MAX_KEPT` most recently u
 from __future__ import annotations
 
 import dataclasses
-import functools
-import hashlib
 import os
 from pathlib import Path
 from typing import Any
@@ -138,16 +136,8 @@ def fresh_state(n: int, g: int) -> ControllerState:
                            A=np.zeros((2 * n, 2 * n)), B=np.zeros((2 * n, n)))
 
 
-@functools.lru_cache(maxsize=1)
 def _source_digest() -> str | None:
-    h = hashlib.sha256()
-    here = Path(__file__).resolve().parent
-    try:
-        for name in _SOURCES:
-            h.update(name.encode() + b"\0" + (here / name).read_bytes())
-    except OSError:
-        return None
-    return h.hexdigest()
+    return cache.source_digest(Path(__file__).resolve().parent, _SOURCES)
 
 
 def cache_key(model: pin.Model, reference: Any, settings: ControllerSettings, g: int, keep_P: bool,
@@ -162,7 +152,7 @@ def cache_key(model: pin.Model, reference: Any, settings: ControllerSettings, g:
         return None
     fields = {name: getattr(settings, name) for name in TABLE_FIELDS}
     arrays = [np.ascontiguousarray(getattr(reference, a), dtype=float) for a in ("q", "qd", "tau")]
-    return cache.key(KIND, core, code, CHUNK, pin.__version__, model.saveToString(), float(reference.h), arrays,
+    return cache.key(KIND, core, code, CHUNK, model.saveToString(), float(reference.h), arrays,
                      fields, int(g), bool(keep_P))
 
 
@@ -195,8 +185,10 @@ def _store(key_: str, arrays: dict[str, np.ndarray]) -> None:
     if path is None:
         return
     try:
-        files = sorted(path.parent.glob("*.bin"), key=lambda f: f.stat().st_mtime, reverse=True)
-        for old in files[MAX_KEPT:]:
+        # the new table is kept whatever the clocks say (mtime ties, skew): MAX_KEPT - 1 of the others
+        others = [f for f in path.parent.glob("*.bin") if f != path]
+        files = sorted(others, key=lambda f: f.stat().st_mtime, reverse=True)
+        for old in files[MAX_KEPT - 1:]:
             old.unlink(missing_ok=True)
     except OSError:
         pass  # another process pruned first: nothing to do

@@ -4,14 +4,12 @@
 default 23.5 s path (~3 s); the result depends only on its inputs, so it is stored once per
 :func:`key` and read back bit for bit.  The key covers the arm (Pinocchio's full serialisation of
 the model: kinematics, inertias, armature, limits, frames), every input of the path, the source of
-the modules that compute it (trajectory, ik, reference: any change of the algorithm is a new key),
-Pinocchio's version and :func:`riapc.store.cache.environment`.
+the modules that compute it (trajectory, ik, reference: any change of the algorithm is a new key)
+and :func:`riapc.store.cache.environment` (the library versions, Pinocchio's among them).
 """
 
 from __future__ import annotations
 
-import functools
-import hashlib
 from pathlib import Path
 from typing import Any
 
@@ -29,17 +27,9 @@ _ARRAYS = ("t", "q", "qd", "qdd", "tau", "waypoints")
 _SOURCES = ("trajectory.py", "ik.py", "reference.py", "refcache.py")
 
 
-@functools.lru_cache(maxsize=1)
 def _source_digest() -> str | None:
     """SHA-256 of the code that computes a reference; None if its source cannot be read (then nothing is cached)."""
-    h = hashlib.sha256()
-    here = Path(__file__).resolve().parent
-    try:
-        for name in _SOURCES:
-            h.update(name.encode() + b"\0" + (here / name).read_bytes())
-    except OSError:
-        return None
-    return h.hexdigest()
+    return cache.source_digest(Path(__file__).resolve().parent, _SOURCES)
 
 
 def key(model: pin.Model, algorithm: str, *inputs: Any) -> str | None:
@@ -48,7 +38,7 @@ def key(model: pin.Model, algorithm: str, *inputs: Any) -> str | None:
     source = _source_digest()
     if source is None or not cache.enabled():
         return None
-    return cache.key(algorithm, source, pin.__version__, model.saveToString(), *inputs)
+    return cache.key(algorithm, source, model.saveToString(), *inputs)
 
 
 def load(key_: str | None, model: pin.Model, h: float) -> Reference | None:

@@ -1,9 +1,9 @@
 """The user cache: results that take seconds to compute, kept once per content hash of their inputs.
 
 A cached result is named by :func:`key`, a SHA-256 over everything it depends on: the caller lists
-it (the model, the inputs, the source of the code that computes it, library versions), and
-:func:`environment` adds what this machine's arithmetic depends on (CPU architecture, numpy's
-version, the CPU kernels BLAS chose).  It is one file ``<cache_dir()>/<kind>/<key>.bin``, written
+it (the model, the inputs, the source of the code that computes it: :func:`source_digest`), and
+:func:`environment` adds, for every kind, what the arithmetic depends on besides them (CPU
+architecture, the versions of numpy, SciPy and Pinocchio, the CPU kernels BLAS chose).  It is one file ``<cache_dir()>/<kind>/<key>.bin``, written
 atomically (:func:`riapc.store.atomic.write_atomic`): the line ``riapc-cache 1``, a JSON header
 (kind, key, each array's name, dtype and shape, and a SHA-256 over the header and the payload),
 then the arrays' bytes (little-endian float64 or int64, C order).  :func:`load` returns the arrays
@@ -33,7 +33,8 @@ import numpy as np
 
 from riapc.store.atomic import write_atomic
 
-__all__ = ["ENV_DIR", "ENV_OFF", "enabled", "cache_dir", "key", "environment", "entry_dir", "path_of", "load", "store"]
+__all__ = ["ENV_DIR", "ENV_OFF", "enabled", "cache_dir", "key", "environment", "source_digest", "entry_dir", "path_of",
+           "load", "store"]
 
 #: The folder of the cache (overrides the XDG default).
 ENV_DIR = "RIAPC_CACHE_DIR"
@@ -117,18 +118,39 @@ def key(*parts: Any) -> str:
     return h.hexdigest()
 
 
+def environment() -> tuple[str, str, str, str, tuple[str, ...]]:
+    """``(machine, numpy version, SciPy version, Pinocchio version, BLAS architectures)``: what a
+    result's last bits may depend on besides its inputs (SciPy's solve_discrete_are and expm start
+    the tables; the BLAS kernels are chosen per CPU at run time, threadpoolctl reads them).  The
+    versions are read at every call (cheap), the BLAS kernels once."""
+    import pinocchio
+    import scipy
+
+    return platform.machine(), np.__version__, scipy.__version__, pinocchio.__version__, _blas_archs()
+
+
 @functools.lru_cache(maxsize=1)
-def environment() -> tuple[str, str, tuple[str, ...]]:
-    """``(machine, numpy version, BLAS architectures)``: what a result's last bits may depend on
-    besides its inputs (the BLAS kernels are chosen per CPU at run time; threadpoolctl reads them)."""
+def _blas_archs() -> tuple[str, ...]:
     try:
         from threadpoolctl import ThreadpoolController
 
-        archs = tuple(sorted({str(getattr(lib, "architecture", None))
-                              for lib in ThreadpoolController().select(user_api="blas").lib_controllers}))
+        return tuple(sorted({str(getattr(lib, "architecture", None))
+                             for lib in ThreadpoolController().select(user_api="blas").lib_controllers}))
     except Exception:  # pragma: no cover - threadpoolctl is a dependency; a broken one only costs hits
-        archs = ("unknown",)
-    return platform.machine(), np.__version__, archs
+        return ("unknown",)
+
+
+@functools.lru_cache(maxsize=None)
+def source_digest(folder: Path, names: tuple[str, ...]) -> str | None:
+    """SHA-256 of the files ``names`` in ``folder`` (the code that computes a cached result: any change
+    of it is a new key); None if one cannot be read (a zipped install: then nothing is cached)."""
+    h = hashlib.sha256()
+    try:
+        for name in names:
+            h.update(name.encode() + b"\0" + (folder / name).read_bytes())
+    except OSError:
+        return None
+    return h.hexdigest()
 
 
 def entry_dir(kind: str, key_: str) -> Path | None:

@@ -46,7 +46,7 @@ struct Settings {
   bool lookahead = true;
   double gain_tolerance = 1.0e-9;        // relative Frobenius DARE residual guard
   int newton_max_iter = 6;               // newton_max_iterations: warm Newton steps per update at most
-  bool linearization_reference = false;  // linearization: "state" (false) or "reference" (schedule.hpp)
+  bool linearization_reference = false;  // linearization: "state" (false) or "reference" (schedule_impl.hpp)
 
   int n() const { return static_cast<int>(tau_max.size()); }
   /// Sizes and domains (ControllerSettings validated them already; the FMU relies on this).
