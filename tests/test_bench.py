@@ -111,3 +111,22 @@ def test_reference_precomputation_is_reported(doc):
         assert p["cold"]["cached"] is False and p["cached"]["cached"] is True
         assert p["cold"]["steps"] == p["cached"]["steps"] == p["samples"]
         assert p["cold"]["bytes"] == p["cached"]["bytes"] > 0
+
+
+def test_crop_keeps_the_table_chunks():
+    """A cropped reference starts at a chunk boundary, so its "reference" table's rows are the full
+    table's: tolerance 0 (the same chunks through the same arithmetic)."""
+    import numpy as np
+
+    from riapc.control import schedule
+    from riapc.control.settings import ControllerSettings
+    from riapc.model import robots, trajectory
+
+    full, puma = trajectory.default_reference(), robots.puma560()
+    s = ControllerSettings(core="numpy", linearization="reference")
+    head = setup.crop(full, 0.0, 0.6)  # rows 0-600 of the full table: its chunks 0, 1 and the start of 2
+    part = setup.crop(full, 0.4, 0.6)  # starts at 0.256 s, the boundary of chunk 1
+    assert part.t[0] == full.t[schedule.CHUNK] and part.t[-1] == head.t[-1]
+    a, b = schedule.compute(puma, head, s, 2), schedule.compute(puma, part, s, 2)
+    for name in ("A", "B", "K", "residual", "flagged"):
+        assert np.array_equal(getattr(a, name)[schedule.CHUNK:], getattr(b, name)), name

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from riapc.control import catalogue, schema
+from riapc.control import catalogue, schedule, schema
 from riapc.control.factory import make_controller
 from riapc.control.settings import ControllerSettings
 from riapc.errors import SettingsError
@@ -140,17 +140,24 @@ def _panda(locked_fingers: bool) -> pin.Model:
 
 
 def crop(ref: Any, t0: float, t1: float) -> Any:
-    """The samples of ``ref`` from ``t0`` to ``t1`` [s] as a Reference of their own (the same values)."""
-    k0, k1 = ref.index(t0), ref.index(t1) + 1
+    """The samples of ``ref`` from the last table chunk boundary at or before ``t0`` to ``t1`` [s] as a
+    Reference of their own (the same values).
+
+    Starting at a multiple of :data:`riapc.control.schedule.CHUNK` keeps the chunks of a
+    ``linearization = "reference"`` table where the full reference's are: its rows equal the full
+    table's to the bit (same chunks, same arithmetic); any other start would move every boundary.
+    """
+    k0, k1 = (ref.index(t0) // schedule.CHUNK) * schedule.CHUNK, ref.index(t1) + 1
     return type(ref)(ref.h, ref.t[k0:k1], ref.q[k0:k1], ref.qd[k0:k1], ref.qdd[k0:k1], ref.tau[k0:k1], ref.waypoints)
 
 
 def _puma(quick: bool) -> Arm:
     """The paper's arm and reference; states of a RIAPC closed loop through a 0.2 rad jump (4.8 s).
 
-    The controllers get the pick-and-place reference cropped to the recorded span plus 0.1 s each
-    side (the look-ahead of n_c = 40 is 0.04 s): the same samples, so the same steps, but a
-    ``linearization = "reference"`` table of 1,700 rows instead of 23,501 (68 MB) per controller.
+    The controllers get the pick-and-place reference cropped (:func:`crop`) to the recorded span plus
+    0.1 s each side (the look-ahead of n_c = 40 is 0.04 s), its start moved back to a table chunk
+    boundary (4.352 s): the same samples, and a ``linearization = "reference"`` table whose rows are
+    the full table's (the same steps), of 1,949 rows instead of 23,501 (68 MB) per controller.
     """
     model = robots.puma560()
     t0, t1 = (4.75, 4.85) if quick else (4.7, 6.2)
