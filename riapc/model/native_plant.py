@@ -15,7 +15,6 @@ Differences from :class:`~riapc.model.plant.Plant`: :attr:`NativePlant.state` is
 
 from __future__ import annotations
 
-import math
 from typing import Iterable
 
 import numpy as np
@@ -23,7 +22,8 @@ import pinocchio as pin
 
 from riapc.control import native
 from riapc.errors import PlantError, PlantStepError
-from riapc.model.plant import MAX_STEP, MAX_SUBSTEPS, Plant, PlantSettings, PlantState
+from riapc.model.plant import (MAX_STEP, MAX_SUBSTEPS, Plant, PlantSettings, PlantState, check_state, check_step_inputs,
+                               check_time, copy_tau)
 
 __all__ = ["NativePlant", "available"]
 
@@ -100,12 +100,7 @@ class NativePlant:
 
     def set_state(self, state: PlantState) -> None:
         """Restore a state from :meth:`get_state` (copied in; shapes checked)."""
-        if not isinstance(state, PlantState):
-            raise PlantError(f"state: expected a PlantState, got {type(state).__name__}")
-        n = self.n
-        for name, shape in (("q", (n,)), ("v", (n,)), ("tau_applied", (n,)), ("fired", (self._events,))):
-            if np.shape(getattr(state, name)) != shape:
-                raise PlantError(f"state.{name}: expected shape {shape}, got {np.shape(getattr(state, name))}")
+        check_state(state, self.n, self._events)
         self._core.set_state(float(state.t), np.asarray(state.q, float).tolist(), np.asarray(state.v, float).tolist(),
                              [bool(b) for b in state.fired], np.asarray(state.tau_applied, float).tolist(),
                              bool(state.saturated))  # fmt: skip
@@ -126,10 +121,7 @@ class NativePlant:
 
     @t.setter
     def t(self, value: float) -> None:
-        value = float(value)
-        if not math.isfinite(value):
-            raise PlantError(f"t: must be finite, got {value}")
-        self._core.t = value
+        self._core.t = check_time(value)
 
     # ---------------------------------------------------------------- outputs
     @property
@@ -178,17 +170,11 @@ class NativePlant:
         """Integrate ``[t, t + h]`` under the zero-order-hold torque ``tau`` (:meth:`Plant.step
         <riapc.model.plant.Plant.step>`: same errors; a refused step leaves the state as it was)."""
         u = self._u
-        try:
-            u[:] = tau
-        except (ValueError, TypeError) as exc:
-            raise PlantError(f"tau: expected shape ({self.n},), got {np.shape(tau)}") from exc
+        copy_tau(u, tau)
         h = float(h)
         msg = self._core.step(u, h)
-        if msg:
-            if not np.isfinite(u).all():
-                raise PlantError(f"tau: every value must be finite, got {u.tolist()}")
-            if not (math.isfinite(h) and 0.0 < h <= MAX_STEP):
-                raise PlantError(f"h: step must be finite, > 0 and <= {MAX_STEP:g} s, got {h}")
+        if msg:  # the core refused: the reference plant's message when it is one of its checks
+            check_step_inputs(u, h)
             raise PlantStepError(msg)
 
     def run(self, taus: Iterable[np.ndarray], h: float) -> np.ndarray:

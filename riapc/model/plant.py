@@ -151,12 +151,7 @@ class Plant:
 
     def set_state(self, state: PlantState) -> None:
         """Restore a state from :meth:`get_state` (copied in; shapes checked)."""
-        if not isinstance(state, PlantState):
-            raise PlantError(f"state: expected a PlantState, got {type(state).__name__}")
-        n = self.n
-        for name, shape in (("q", (n,)), ("v", (n,)), ("tau_applied", (n,)), ("fired", (len(self._events),))):
-            if np.shape(getattr(state, name)) != shape:
-                raise PlantError(f"state.{name}: expected shape {shape}, got {np.shape(getattr(state, name))}")
+        check_state(state, self.n, len(self._events))
         self.state = state.copy()
 
     @property
@@ -166,10 +161,7 @@ class Plant:
 
     @t.setter
     def t(self, value: float) -> None:
-        value = float(value)
-        if not math.isfinite(value):
-            raise PlantError(f"t: must be finite, got {value}")
-        self.state.t = value
+        self.state.t = check_time(value)
 
     # ---------------------------------------------------------------- outputs
     @property
@@ -260,15 +252,9 @@ class Plant:
         """
         n = self.n
         u = self._tau
-        try:
-            u[:] = tau
-        except (ValueError, TypeError) as exc:
-            raise PlantError(f"tau: expected shape ({n},), got {np.shape(tau)}") from exc
-        if not np.isfinite(u).all():
-            raise PlantError(f"tau: every value must be finite, got {u.tolist()}")
+        copy_tau(u, tau)
         h = float(h)
-        if not (math.isfinite(h) and 0.0 < h <= MAX_STEP):
-            raise PlantError(f"h: step must be finite, > 0 and <= {MAX_STEP:g} s, got {h}")
+        check_step_inputs(u, h)
         s = self.state
         t0 = s.t
         # All-or-nothing: what the step changes, kept until the result is known to be finite.
@@ -350,3 +336,40 @@ class Plant:
             self.step(tau, h)
             out.append(np.concatenate([self.state.q, self.state.v]))
         return np.array(out)
+
+
+# ----------------------------------------------------------- shared checks
+# The checks and messages of Plant, used as they are by riapc.model.native_plant.NativePlant.
+
+
+def check_state(state: PlantState, n: int, events: int) -> None:
+    """Refuse (PlantError) what is not a :class:`PlantState` of ``n`` joints and ``events`` disturbances."""
+    if not isinstance(state, PlantState):
+        raise PlantError(f"state: expected a PlantState, got {type(state).__name__}")
+    for name, shape in (("q", (n,)), ("v", (n,)), ("tau_applied", (n,)), ("fired", (events,))):
+        if np.shape(getattr(state, name)) != shape:
+            raise PlantError(f"state.{name}: expected shape {shape}, got {np.shape(getattr(state, name))}")
+
+
+def check_time(value: float) -> float:
+    """``value`` as a float; PlantError when it is not finite."""
+    value = float(value)
+    if not math.isfinite(value):
+        raise PlantError(f"t: must be finite, got {value}")
+    return value
+
+
+def copy_tau(u: np.ndarray, tau: np.ndarray) -> None:
+    """Copy ``tau`` into the (n,) buffer ``u``; PlantError when its shape does not fit."""
+    try:
+        u[:] = tau
+    except (ValueError, TypeError) as exc:
+        raise PlantError(f"tau: expected shape ({len(u)},), got {np.shape(tau)}") from exc
+
+
+def check_step_inputs(u: np.ndarray, h: float) -> None:
+    """PlantError unless every torque of ``u`` is finite and ``0 < h <= MAX_STEP``."""
+    if not np.isfinite(u).all():
+        raise PlantError(f"tau: every value must be finite, got {u.tolist()}")
+    if not (math.isfinite(h) and 0.0 < h <= MAX_STEP):
+        raise PlantError(f"h: step must be finite, > 0 and <= {MAX_STEP:g} s, got {h}")
