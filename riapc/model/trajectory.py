@@ -27,22 +27,9 @@ from riapc.model.ik import FrameIK, inv
 from riapc.model.reference import Reference, check_h as _check_h, check_waypoints as _check_waypoints, nominal_torques
 
 __all__ = [
-    "DEFAULT_DWELL",
-    "DEFAULT_SEGMENT_TIME",
-    "DISTURBANCE_TIMES",
-    "PUMA560_POSES_DEG",
-    "PUMA560_Q_SEED_DEG",
-    "IKError",
-    "Reference",
-    "TrajectoryError",
-    "computed_defaults",
-    "default_reference",
-    "prime_defaults",
-    "pick_and_place",
-    "puma560_waypoints",
-    "nominal_torques",
-    "quintic",
-    "summary",
+    "DEFAULT_DWELL", "DEFAULT_SEGMENT_TIME", "DISTURBANCE_TIMES", "PUMA560_POSES_DEG", "PUMA560_Q_SEED_DEG",
+    "IKError", "Reference", "TrajectoryError", "computed_defaults", "default_reference", "prime_defaults",
+    "pick_and_place", "puma560_waypoints", "nominal_torques", "quintic", "summary"
 ]
 
 
@@ -122,8 +109,6 @@ def quintic(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         30.0 * s**2 * (1.0 - s) ** 2,
         60.0 * s * (1.0 - s) * (1.0 - 2.0 * s),
     )
-
-
 
 
 def _per_item(value: float | Sequence[float], count: int, name: str, strict_positive: bool) -> np.ndarray:
