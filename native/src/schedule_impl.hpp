@@ -14,6 +14,7 @@
 #include <chrono>
 #include <exception>
 #include <mutex>
+#include <system_error>
 #include <thread>
 #include <vector>
 
@@ -77,9 +78,24 @@ std::shared_ptr<const Schedule> compute_schedule(Kind kind, const Linearizer& li
   if (T == 1) {
     work();
   } else {
+    // A thread that cannot be created (std::system_error, e.g. EAGAIN inside a host's
+    // ExitInitializationMode) must not terminate the process: stop adding threads, take chunks on
+    // the calling thread too, then join.  The chunks come from the atomic counter, so the table is
+    // the same whichever threads computed it.
     std::vector<std::thread> pool;
-    for (long i = 0; i < T; ++i) pool.emplace_back(work);
+    pool.reserve(static_cast<std::size_t>(T));
+    bool short_pool = false;
+    for (long i = 0; i < T; ++i) {
+      try {
+        pool.emplace_back(work);
+      } catch (const std::system_error&) {
+        short_pool = true;
+        break;
+      }
+    }
+    if (short_pool) work();
     for (auto& th : pool) th.join();
+    T = static_cast<long>(pool.size()) + (short_pool ? 1 : 0);
   }
   if (init_error) std::rethrow_exception(init_error);
   for (const auto& e : errors)
