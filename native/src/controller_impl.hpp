@@ -195,8 +195,8 @@ class ControllerImpl final : public Controller {
     t.flagged[k] = rep.flagged ? 1 : 0;
   }
 
-  State get_state() const override {
-    State st;
+  using Controller::get_state;
+  void get_state(State& st) const override {
     st.steps = steps_;
     st.rho = rho_;
     st.alpha = alpha_;
@@ -219,7 +219,6 @@ class ControllerImpl final : public Controller {
     st.gain_residual = gain_residual_;
     st.gain_flagged = gain_flagged_;
     st.flagged_updates = flagged_updates_;
-    return st;
   }
 
   // controllers.py Controller.set_state: the held Phi is recomputed as A - B K (same expression

@@ -189,7 +189,7 @@ class ControllerSlave final : public Slave {
     const std::vector<const ScalarVar*>* src[5] = {&q_, &qd_, &q_ref_, &qd_ref_, &qdd_ref_};
     for (int a = 0; a < (external ? 5 : 2); ++a)
       for (std::size_t i = 0; i < n; ++i) b[a * n + i] = real((*src[a])[i]);
-    saved_ = core_->get_state();  // a refused step leaves the controller as it was
+    core_->get_state(saved_);  // a refused step leaves the controller as it was (saved_ keeps its capacity)
     try {
       if (external) core_->step_external(b, b + n, b + 2 * n, b + 3 * n, b + 4 * n, out_);
       else core_->step(t, b, b + n, out_);

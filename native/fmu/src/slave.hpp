@@ -13,6 +13,7 @@
 
 #include <cstdint>
 #include <cstring>
+#include <initializer_list>
 #include <map>
 #include <memory>
 #include <stdexcept>
@@ -238,7 +239,7 @@ class Slave {
   std::string check_parameters() const;
   /// The first input of `bases` that is not finite or exceeds its table scale, "" if none
   /// (riapc.fmi.slave.TableSlave._check_inputs).
-  std::string check_inputs(const std::vector<const std::vector<const ScalarVar*>*>& inputs, double t) const;
+  std::string check_inputs(std::initializer_list<const std::vector<const ScalarVar*>*> inputs, double t) const;
   /// The first Real output that is not finite or exceeds its table bound (|x| <= high), "" if none.
   std::string check_outputs(double t) const;
   /// A key of every parameter value (rebuild the model only when it changes).

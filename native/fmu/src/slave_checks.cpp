@@ -71,7 +71,7 @@ std::string Slave::check_parameters() const {
   return "";
 }
 
-std::string Slave::check_inputs(const std::vector<const std::vector<const ScalarVar*>*>& inputs, double t) const {
+std::string Slave::check_inputs(std::initializer_list<const std::vector<const ScalarVar*>*> inputs, double t) const {
   for (const std::vector<const ScalarVar*>* list : inputs) {
     for (const ScalarVar* v : *list) {
       const double x = v_.r[static_cast<std::size_t>(v->slot)];

@@ -111,7 +111,14 @@ class Controller {
                              const double* qdd_ref, StepResult& out) = 0;
   /// The "reference" table in use (null with linearization = "state").
   virtual std::shared_ptr<const Schedule> schedule() const = 0;
-  virtual State get_state() const = 0;
+  /// The state into ``st``, reusing its vectors' capacity (no allocation once ``st`` has the sizes:
+  /// the FMU's fmi2DoStep keeps one State for its undo).
+  virtual void get_state(State& st) const = 0;
+  State get_state() const {
+    State st;
+    get_state(st);
+    return st;
+  }
   /// Throws InputError when the state belongs to a controller of another kind or size.
   virtual void set_state(const State& s) = 0;
 };
