@@ -198,6 +198,26 @@ def test_native_table_does_not_depend_on_threads(puma, ref, monkeypatch):
             assert np.array_equal(t[name], tables[0][name]), name
 
 
+def test_chunk_has_one_source():
+    """The numpy table's chunk is the C++ Schedule::kChunk (riapc._native.SCHEDULE_CHUNK), whose
+    value the fallback 256 is: the chunk boundaries are part of the table's definition."""
+    from riapc.control import native
+
+    assert schedule.CHUNK == native._native.SCHEDULE_CHUNK == 256
+
+
+def test_native_table_info_is_the_tables_summary(puma, ref, monkeypatch):
+    """table_info() (what precomputation() reads, without copying the table) says what table() says."""
+    from riapc.control import native
+
+    monkeypatch.setenv("RIAPC_NO_CACHE", "1")
+    c = native.NativeController("riapc", puma, ref, NUMPY.replace(core="native"))
+    info, t = c._core.table_info(), c.table()
+    assert info == {"seconds": t["seconds"], "threads": t["threads"], "bytes": t["bytes"], "steps": len(t["residual"])}
+    assert c.precomputation()["steps"] == 600 and c.precomputation()["bytes"] == t["bytes"]
+    assert native.NativeController("riapc", puma, ref, NUMPY.replace(core="native", linearization="state"))._core.table_info() is None
+
+
 @pytest.mark.parametrize("name", ("lq", "lq_robust", "iapc", "riapc"))
 def test_native_closed_loop_agrees_with_numpy(puma, full, name, sda_start):
     """4.5-5.1 s through the 0.2 rad jump at 4.8 s, both cores on "reference": within what a gamma(2n)

@@ -259,6 +259,18 @@ class Core {
   // Schedule.arrays()), its wall time and thread count; None with "state".
   nb::object table() const { return table_out(core_->schedule()); }
 
+  // The table's summary without copying it: {"seconds", "threads", "bytes", "steps"}; None with "state".
+  nb::object table_info() const {
+    const auto t = core_->schedule();
+    if (!t) return nb::none();
+    nb::dict d;
+    d["seconds"] = t->seconds;
+    d["threads"] = t->threads;
+    d["bytes"] = t->bytes();
+    d["steps"] = t->n_samples;
+    return d;
+  }
+
  private:
   std::unique_ptr<riapc::Controller> core_;
   std::shared_ptr<riapc::Linearizer> lin_;
@@ -302,6 +314,7 @@ NB_MODULE(_native, m) {
       .def("set_state", &Core::set_state)
       .def("linearize", &Core::linearize)
       .def("table", &Core::table)
+      .def("table_info", &Core::table_info)
       .def_prop_ro("n", &Core::n)
       .def_prop_ro("g", &Core::g);
   m.def("sda_dare", &sda, "A"_a, "B"_a, "q"_a, "r"_a);
@@ -317,4 +330,6 @@ NB_MODULE(_native, m) {
   for (int k : riapc::fixed_sizes()) sizes += (sizes.empty() ? "" : ",") + std::to_string(k);
   info["fixed_sizes"] = sizes;
   m.attr("build_info") = info;
+  // The table's chunk length (riapc/control/schedule.py CHUNK takes it from here).
+  m.attr("SCHEDULE_CHUNK") = riapc::Schedule::kChunk;
 }

@@ -28,40 +28,18 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import pinocchio as pin
 
-from riapc.control import catalogue, schedule
+from riapc.control import catalogue, native_ext, schedule
 from riapc.control.base import ControllerBase, ExternalSample, ReferenceLike
 from riapc.control.native_text import model_text, settings_text  # re-exported (the core's text forms)
 from riapc.control.settings import ControllerSettings, SettingsError
 from riapc.control.state import ControllerState, StepInfo
 from riapc.errors import ControllerInputError, RiccatiError, RobotError
-from riapc.installed import compiled_path
 
 __all__ = ["NativeController", "available", "build_info", "model_text", "settings_text", "time_steps", "NativeCoreError"]
 
-def _installed_extension() -> Any:
-    """``riapc._native`` from an installed riapc when ``riapc`` itself is imported from a source tree
-    (:mod:`riapc.installed`): the same compiled core, not a fallback; None when there is none."""
-    import importlib.machinery
-    import importlib.util
-    import sys
-
-    path = compiled_path(*(f"_native{suffix}" for suffix in importlib.machinery.EXTENSION_SUFFIXES))
-    if path is None:
-        return None
-    spec = importlib.util.spec_from_file_location("riapc._native", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["riapc._native"] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-try:  # the extension is built by `pip install .`; a missing one is an error when used, never numpy
-    from riapc import _native
-except ImportError as _exc:
-    _native = _installed_extension()
-    _IMPORT_ERROR: ImportError | None = None if _native is not None else _exc
-else:
-    _IMPORT_ERROR = None
+# the extension is built by `pip install .`; a missing one is an error when used, never numpy
+_native = native_ext.EXTENSION
+_IMPORT_ERROR = native_ext.IMPORT_ERROR
 
 
 #: Threads that compute a "reference" table (0: one per hardware thread; the table does not depend on it).
@@ -179,10 +157,10 @@ class NativeController(ControllerBase):
         if key is not None and table is None:
             schedule.native_store(key, self._core.table())
         if settings.linearization == "reference":
-            t = self._core.table()
+            t = self._core.table_info()  # the summary only: table() copies the whole table into numpy
             self._precomputation = {"seconds": time.perf_counter() - tic, "compute_s": t["seconds"],
-                                    "threads": t["threads"], "cached": table is not None, "steps": len(t["residual"]),
-                                    "bytes": t["bytes"], "bytes_per_step": t["bytes"] / len(t["residual"])}
+                                    "threads": t["threads"], "cached": table is not None, "steps": t["steps"],
+                                    "bytes": t["bytes"], "bytes_per_step": t["bytes"] / t["steps"]}
         _LIVE.add(self)
         # The core samples the reference itself when the reference's index(t) is the nearest-sample
         # rule it implements (riapc.model.reference.Reference.index); otherwise Python indexes.

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from riapc.control import native_ext
 from riapc.control.gains import GainUpdater
 from riapc.control.settings import ControllerSettings, SettingsError
 from riapc.control.state import ControllerState
@@ -49,7 +50,9 @@ __all__ = ["CHUNK", "TABLE_FIELDS", "Schedule", "compute", "table", "cache_key",
 
 #: Samples per chunk: the fixed boundaries of the table's independent pieces (each starts with an
 #: exact DARE).  Part of the table's definition: changing it changes the last bits of the table.
-CHUNK = 256
+#: One source: the C++ ``Schedule::kChunk`` (``riapc._native.SCHEDULE_CHUNK``) when the extension
+#: is built; 256 (its value, tests/test_linearization.py checks them equal) otherwise.
+CHUNK: int = int(getattr(native_ext.EXTENSION, "SCHEDULE_CHUNK", 256))
 #: The settings the table depends on (any other setting changes only the on-line step).
 TABLE_FIELDS = ("sample_time", "state_weight", "input_weight", "ml_state_factor", "ml_input_factor",
                 "discretization", "gain_tolerance", "newton_max_iterations")
