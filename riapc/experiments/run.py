@@ -227,7 +227,8 @@ def run_scenarios(
         """The figures that run ``i`` completes: its scenario's once all its runs ended, the task space after the last."""
         name = items[i][0].name
         left[name] -= 1
-        traces = {(s.name, tags[k]): r.trace for k, r in done.items() for s in (items[k][0],)}
+        # in the runs' order, not their completion order: the figures draw the runs in this order
+        traces = {(s.name, tags[k]): r.trace for k, r in sorted(done.items()) for s in (items[k][0],)}
         ready = [(k, figs.scenario_figures(sc, {key: tr for key, tr in traces.items() if key[0] == name}, out))
                  for k, sc in enumerate(loaded) if sc.name == name and not left[name]]
         if len(done) == len(items):
