@@ -138,6 +138,24 @@ def _exact_gains(c):
     return riccati.lq_gain(np.stack([A, A]), np.stack([B, B]), P, w.R[:2])
 
 
+def _assert_restart_gains(c, K):
+    """K (2, n, 2n) equals the restart's gains of :func:`_exact_gains` up to the rounding of the gain
+    formula K = S^-1 B^T P A, S = R + B^T P B: the update and this test evaluate it on differently laid
+    out (stacked) arrays, which BLAS kernels may sum in another order (OPENBLAS_CORETYPE=Nehalem gave
+    1.3e-18 relative where the default kernel gave 0). Bound per problem: cond(S) gamma(2(2n + n))
+    |K|, gamma(k) = k eps / (1 - k eps); the previous gains are orders of magnitude farther."""
+    A, B = c.model_matrices
+    w = lq_ml_weights(c.settings)
+    E = _exact_gains(c)
+    for i in range(2):
+        P = riccati.solve_dare(A, B, w.Q[i], w.R[i])
+        S = w.R[i] + B.T @ P @ B
+        k = 2 * (A.shape[0] + B.shape[1])
+        gamma = k * np.finfo(float).eps / (1 - k * np.finfo(float).eps)
+        bound = np.linalg.cond(S) * gamma * np.max(np.abs(E[i]))
+        assert np.max(np.abs(K[i] - E[i])) <= bound, (i, np.max(np.abs(K[i] - E[i])), bound)
+
+
 def test_unstable_closed_loop_restarts_from_the_exact_dare(model, ref, monkeypatch):
     """A warm start whose gain does not stabilise the new model (here P = 0: the open loop, whose
     gravity and integrator modes are not Schur stable): no exception, the update restarts from
@@ -157,8 +175,9 @@ def test_unstable_closed_loop_restarts_from_the_exact_dare(model, ref, monkeypat
     monkeypatch.setattr(scipy.linalg, "solve_discrete_are", counting)
     tau, info = _jump_step(c, ref, 0.0)
     K = np.stack(c.gains)
-    assert np.array_equal(K, _exact_gains(c))  # the same computation, the same bits
-    del calls[2:]  # _exact_gains' own two
+    n_calls = len(calls)
+    _assert_restart_gains(c, K)  # the restart's gains, up to the formula's rounding
+    del calls[n_calls:]  # the check's own DAREs
     assert np.all(np.isfinite(tau))
     assert info.exact_gains and not info.gain_flagged and len(calls) == 2 and c.state.exact_solves == 2
     assert info.gain_residual <= c.settings.gain_tolerance
@@ -218,7 +237,7 @@ def test_failure_in_a_later_newton_step_restarts_once(model, ref, monkeypatch):
     k = ref.index(JUMP_T) + 1
     _, info = c.step(ref.t[k], ref.q[k], ref.qd[k])
     assert info.gain_flagged and info.gain_iterations == 0 and info.exact_gains
-    assert np.array_equal(np.stack(c.gains), _exact_gains(c))  # kept: the restart's, the same bits
+    _assert_restart_gains(c, np.stack(c.gains))  # kept: the restart's (the previous ones are ~1e-6 away)
     monkeypatch.setattr(riccati, "newton_step", real)
     monkeypatch.setattr(riccati, "solve_dare", real_dare)
     _, info = c.step(ref.t[k + 1], ref.q[k + 1], ref.qd[k + 1])
