@@ -40,7 +40,6 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from riapc.control import native_ext
 from riapc.control.gains import GainUpdater
 from riapc.control.settings import ControllerSettings, SettingsError
 from riapc.control.state import ControllerState
@@ -50,9 +49,12 @@ __all__ = ["CHUNK", "TABLE_FIELDS", "Schedule", "compute", "table", "cache_key",
 
 #: Samples per chunk: the fixed boundaries of the table's independent pieces (each starts with an
 #: exact DARE).  Part of the table's definition: changing it changes the last bits of the table.
-#: One source: the C++ ``Schedule::kChunk`` (``riapc._native.SCHEDULE_CHUNK``) when the extension
-#: is built; 256 (its value, tests/test_linearization.py checks them equal) otherwise.
-CHUNK: int = int(getattr(native_ext.EXTENSION, "SCHEDULE_CHUNK", 256))
+#: The C++ ``Schedule::kChunk``, exposed as ``riapc._native.SCHEDULE_CHUNK``; tests/test_linearization.py
+#: asserts the two are equal.  Not read from the extension here: importing it from this module loads
+#: ``riapc._native`` into every process that imports the controllers (the pythonfmu plant FMU too),
+#: and a pythonfmu pair in a C host then corrupted the heap when Python was finalised from exit()
+#: (tests/test_exit.py; bisected to the commit that added the import).
+CHUNK: int = 256
 #: The settings the table depends on (any other setting changes only the on-line step).
 TABLE_FIELDS = ("sample_time", "state_weight", "input_weight", "ml_state_factor", "ml_input_factor",
                 "discretization", "gain_tolerance", "newton_max_iterations")
