@@ -20,6 +20,9 @@ def _installed_extension() -> Any:
     import importlib.util
     import sys
 
+    loaded = sys.modules.get("riapc._native")
+    if loaded is not None:  # an extension module is initialised once per process: never exec it again
+        return loaded
     path = compiled_path(*(f"_native{suffix}" for suffix in importlib.machinery.EXTENSION_SUFFIXES))
     if path is None:
         return None
