@@ -35,11 +35,12 @@ def test_every_configuration_ran_once(doc, expected):
         assert r["steps"] >= 8, r["key"]  # the smallest window (10 steps) minus its start-up step
         assert 0 < r["median_us"] <= r["p99_us"] <= r["max_us"], r["key"]
         assert r["first_step_us"] > 0 and r["build_s"] > 0
-        assert math.isfinite(r["gain_rel_err_max"])
-        if r["controller"] == "qp_mpc":  # the solver's share of the step, never more than the step
+        if catalogue.get(r["controller"]).interpolates or r["controller"] in ("lq", "lq_robust", "qp_mpc"):
+            assert math.isfinite(r["gain_rel_err_max"]), r["key"]  # every controller with an LQ gain
+        if r["controller"] == "qp_mpc":
+            assert r["qp_solver_only"] is not None
+        if r["qp_solver_only"] is not None:  # the solver's share of the step, never more than the step
             assert 0 < r["qp_solver_only"]["median_us"] <= r["median_us"]
-        else:
-            assert r["qp_solver_only"] is None
 
 
 def test_axes_cover_the_issue(doc):
@@ -48,11 +49,15 @@ def test_axes_cover_the_issue(doc):
     assert doc["schema"] == bench.SCHEMA
     assert doc["axes"]["arms"] == {"puma560": 6, "panda7": 7, "panda": 9}
     assert {r["n_joints"] for r in rows} == {6, 7, 9}
+    skipped = {s["config"] for s in doc["skipped"]}
     for arm in setup.ARMS:
         at = [r for r in rows if r["arm"] == arm and r["horizon"] == setup.BASE_HORIZON]
-        assert {r["controller"] for r in at} == set(catalogue.names())
+        here = {n for n in catalogue.names() if n not in setup.PEERS or arm in setup.PEERS[n].arms}
+        missing = {n for n in here if any(k.split()[:3] == [arm, f"n_c={setup.BASE_HORIZON}", n] for k in skipped)}
+        assert missing == {n for n in here if setup.missing_extra(n)}
+        assert {r["controller"] for r in at} == here - missing
         assert {r["qp_solver"] for r in at if r["controller"] == "qp_mpc"} == set(setup.choices("qp_solver"))
-        for name in catalogue.names():
+        for name in here - missing:
             assert {r["core"] for r in at if r["controller"] == name} == set(catalogue.get(name).cores)
     lins = {r["linearization"] for r in rows if r["controller"] == "riapc"}
     refused = {s["config"].split()[-1] for s in doc["skipped"]}
@@ -130,3 +135,37 @@ def test_crop_keeps_the_table_chunks():
     a, b = schedule.compute(puma, head, s, 2), schedule.compute(puma, part, s, 2)
     for name in ("A", "B", "K", "residual", "flagged"):
         assert np.array_equal(getattr(a, name)[schedule.CHUNK:], getattr(b, name)), name
+
+
+def test_a_peer_runs_on_its_axes_only_and_without_its_extra_is_skipped(monkeypatch):
+    """A controller of PEERS (qp_mpc standing in for nmpc_acados) runs only on its arms at its
+    horizons; with a module of its extra missing, each of those configurations is listed under
+    ``skipped`` with the ``pip install`` that brings it, and the others still run."""
+    arms = setup.arm_states(("puma560", "panda7"), quick=True)
+    solvers = set(setup.choices("qp_solver"))
+    monkeypatch.setitem(setup.PEERS, "qp_mpc", setup.Peer((5, 10, 20), ("puma560",), "peers", ("numpy",)))
+    cfgs, skipped = setup.configurations(arms, bench.HORIZONS, ("qp_mpc", "riapc"))
+    qp = {(c.arm, c.horizon) for c, _ in cfgs if c.controller == "qp_mpc"}
+    assert qp == {("puma560", h) for h in (5, 10, 20)} and not skipped
+    assert {c.label for c, _ in cfgs if c.controller == "qp_mpc"} == {f"qp_mpc {s}" for s in solvers}
+    riapc = [c for c, _ in cfgs if c.controller == "riapc"]
+
+    monkeypatch.setitem(setup.PEERS, "qp_mpc", setup.Peer((5, 10, 20), ("puma560",), "peers",
+                                                          ("numpy", "riapc_no_such_module")))
+    assert setup.missing_extra("qp_mpc") == 'pip install "riapc[peers]" (no module riapc_no_such_module)'
+    cfgs, skipped = setup.configurations(arms, bench.HORIZONS, ("qp_mpc", "riapc"))
+    assert [c for c, _ in cfgs] == riapc
+    assert {s["config"] for s in skipped} == {f"puma560 n_c={h} qp_mpc {s}" for h in (5, 10, 20) for s in solvers}
+    assert {s["reason"] for s in skipped} == {setup.missing_extra("qp_mpc")}
+
+
+def test_without_an_extra_the_bench_says_what_to_install(monkeypatch):
+    """The document and the terminal table list a peer without its extra as skipped, with the
+    ``pip install`` line (nmpc_acados without ``riapc[peers]``; qp_mpc standing in)."""
+    monkeypatch.setitem(setup.PEERS, "qp_mpc", setup.Peer((10,), ("puma560",), "peers", ("riapc_no_such_module",)))
+    doc = bench.run_bench(quick=True, cosim=False, sweep=False, arms=("puma560",), controllers=("riapc", "qp_mpc"),
+                          horizons=(10,))
+    assert {r["controller"] for r in doc["results"]} == {"riapc"}
+    assert {s["config"] for s in doc["skipped"]} == {f"puma560 n_c=10 qp_mpc {s}" for s in setup.choices("qp_solver")}
+    assert 'pip install "riapc[peers]"' in bench.format_bench(doc)
+    assert not any("qp_mpc" in x["what"] for x in doc["ratios"])

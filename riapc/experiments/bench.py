@@ -12,7 +12,10 @@ cyclic garbage collector is off while timing, as in a real-time loop.  Each step
 configuration solves its DAREs from scratch and is reported apart (``first_step_us``), not in
 the statistics.  qp_mpc on a large QP (more than 60 decision variables) is stepped on a window
 of the states around the jump (``steps`` says how many).  The gain error against
-``scipy.linalg.solve_discrete_are`` is evaluated on a subsample of steps, outside the timed region.
+``scipy.linalg.solve_discrete_are`` is evaluated on a subsample of steps, outside the timed region
+(``None`` for a controller without an LQ gain: nmpc_acados).  The peers of
+:data:`~riapc.experiments.bench_setup.PEERS` run only on their arms and horizons; without their
+optional extra they are listed under ``skipped`` with the ``pip install`` that brings them.
 
 Ratios (``ratios``) are taken between medians of this same run.  Speed goals live here, never in
 timed tests.
@@ -72,6 +75,14 @@ def _machine() -> dict[str, Any]:
         "scipy": scipy.__version__,
         "loadavg_start": list(os.getloadavg()),
     }
+
+
+def _has_gains(ctrl: Any) -> bool:
+    """The controller exposes its linearisation and LQ gain (every controller but a nonlinear MPC)."""
+    try:
+        return ctrl.model_matrices is not None and ctrl.gains[0] is not None
+    except (AttributeError, TypeError, IndexError):
+        return False
 
 
 def _gain_error(ctrl: Any, settings: ControllerSettings) -> float:
@@ -149,7 +160,7 @@ def _build(arms: dict[str, setup.Arm], horizons: tuple[int, ...], controllers: t
         build_s = time.perf_counter() - tic
         start, stop = _window(cfg, arm, quick)
         out.append({"cfg": cfg, "settings": settings, "ctrl": ctrl, "arm": arm, "start": start, "stop": stop,
-                    "times": np.zeros(stop - start), "build_s": build_s, "gain_err": 0.0,
+                    "times": np.zeros(stop - start), "build_s": build_s, "gain_err": 0.0 if _has_gains(ctrl) else None,
                     "solver": np.zeros(stop - start) if hasattr(ctrl, "last_solver_s") else None})
     return out, skipped
 
@@ -179,7 +190,7 @@ def _step_all(runs: list[dict[str, Any]], checks: int, show: bool) -> None:
                     if r["solver"] is not None:
                         r["solver"][j] = ctrl.last_solver_s
                     n = r["stop"] - r["start"]
-                    if j == 1 or j % max(1, n // checks) == 0:
+                    if r["gain_err"] is not None and (j == 1 or j % max(1, n // checks) == 0):
                         r["gain_err"] = max(r["gain_err"], _gain_error(ctrl, r["settings"]))
                 bar.update(1)
     finally:

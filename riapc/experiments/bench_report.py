@@ -12,6 +12,15 @@ from riapc.experiments import bench_setup as setup
 __all__ = ["ratios", "growth", "goals", "format_bench"]
 
 
+#: The optimisation peers RIAPC is compared with (their ratios to native RIAPC, both linearisations).
+PEER_NAMES = ("qp_mpc",) + tuple(setup.PEERS)
+
+
+def _interpolates(name: str) -> bool:
+    entry = catalogue.CATALOGUE.get(name)
+    return entry is None or entry.interpolates
+
+
 def _find(rows: list[dict[str, Any]], **match: Any) -> dict[str, Any] | None:
     return next((r for r in rows if all(r.get(k) == v for k, v in match.items())), None)
 
@@ -29,7 +38,7 @@ def ratios(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
                         "denominator": den["key"], "ratio": num["median_us"] / den["median_us"]})
 
     for (_, _), rows in groups.items():
-        lm = [r for r in rows if r["interpolation"] == "lm" or r["controller"] == "qp_mpc"]
+        lm = [r for r in rows if r["interpolation"] == "lm" or not _interpolates(r["controller"])]
         for core in catalogue.CORES:
             state = _find(lm, controller="riapc", core=core, linearization="state")
             for r in lm:
@@ -38,9 +47,10 @@ def ratios(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
         nat = _find(lm, controller="riapc", core="native", linearization="state")
         ref = _find(lm, controller="riapc", core="native", linearization="reference")
         for r in lm:
+            if r["controller"] in PEER_NAMES:
+                add(f"{r['label']} / riapc native state", r, nat)
+                add(f"{r['label']} / riapc native reference", r, ref)
             if r["controller"] == "qp_mpc":
-                add(f"qp_mpc {r['qp_solver']} / riapc native state", r, nat)
-                add(f"qp_mpc {r['qp_solver']} / riapc native reference", r, ref)
                 if r.get("qp_solver_only") and nat is not None:  # the solver alone, as if the QP were built in C
                     out.append({"what": f"qp_mpc {r['qp_solver']} solver only / riapc native state", "arm": r["arm"],
                                 "horizon": r["horizon"], "numerator": r["key"], "denominator": nat["key"],
@@ -103,8 +113,9 @@ def format_bench(doc: dict[str, Any]) -> str:
     lines = [f"{'arm':<8} {'n_c':>3} {'configuration':<28} {'steps':>5} {'median us':>10} {'p99 us':>9} "
              f"{'max us':>9} {'gain err':>8}"]
     for r in sorted(doc["results"], key=lambda r: (list(doc["axes"]["arms"]).index(r["arm"]), r["horizon"], r["key"])):
+        gain = "-" if r["gain_rel_err_max"] is None else f"{r['gain_rel_err_max']:.1e}"
         lines.append(f"{r['arm']:<8} {r['horizon']:>3} {r['label']:<28} {r['steps']:>5} {r['median_us']:>10.1f} "
-                     f"{r['p99_us']:>9.1f} {r['max_us']:>9.1f} {r['gain_rel_err_max']:>8.1e}")
+                     f"{r['p99_us']:>9.1f} {r['max_us']:>9.1f} {gain:>8}")
         if r.get("qp_solver_only"):
             sv = r["qp_solver_only"]
             lines.append(f"{'':13}{'of which the QP solver':<28} {'':>5} {sv['median_us']:>10.1f} {sv['p99_us']:>9.1f} "

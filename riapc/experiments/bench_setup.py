@@ -8,6 +8,9 @@ configuration a run must report.  Every axis comes from a table riapc already ha
   (``qp_solver``): the choices of their settings in the schema (:mod:`riapc.control.schema`), so a
   new choice is benchmarked the moment it exists; a (core, choice) pair the settings refuse (e.g.
   a choice the native core does not implement) is listed under ``skipped`` with the refusal;
+* the optimisation peers from an optional extra (:data:`PEERS`: nmpc_acados, issue 23) on part of
+  the axes only; without their extra every one of their configurations is listed under ``skipped``
+  with the ``pip install`` that brings it, and the bench runs the rest;
 * the arms: the PUMA-560 (6 joints, the paper's settings and the pick-and-place reference), the
   Panda with its fingers locked (7 joints) and the Panda (9 joints: 7 arm joints and 2 fingers),
   both with :meth:`ControllerSettings.generic` and their URDF effort limits.
@@ -16,6 +19,7 @@ configuration a run must report.  Every axis comes from a table riapc already ha
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 from typing import Any
 
 import numpy as np
@@ -29,8 +33,8 @@ from riapc.model import plant as pl
 from riapc.model import robots, trajectory
 from riapc.sim.simulate import simulate
 
-__all__ = ["ARMS", "HORIZONS", "QUICK_HORIZONS", "BASE_HORIZON", "Arm", "Config", "arm_states", "configurations",
-           "choices", "crop"]
+__all__ = ["ARMS", "HORIZONS", "QUICK_HORIZONS", "BASE_HORIZON", "PEERS", "Peer", "Arm", "Config", "arm_states",
+           "configurations", "choices", "crop", "missing_extra"]
 
 #: Control horizons n_c of the cost-against-horizon axis (PUMA-560) [samples].
 HORIZONS = (1, 2, 5, 10, 20, 40)
@@ -40,6 +44,52 @@ QUICK_HORIZONS = (1, 10, 40)
 BASE_HORIZON = 10
 #: Arms of the cost-against-joints axis: name -> number of joints.
 ARMS = {"puma560": 6, "panda7": 7, "panda": 9}
+
+
+@dataclasses.dataclass(frozen=True)
+class Peer:
+    """A controller the bench measures on part of its axes, possibly from an optional extra.
+
+    Attributes
+    ----------
+    horizons : tuple of int
+        The n_c it is measured at (those of the run's horizons) [samples].
+    arms : tuple of str
+        Keys of :data:`ARMS` it is measured on.
+    extra : str or None
+        The optional dependency group of riapc that brings what it needs (``pip install "riapc[<extra>]"``).
+    modules : tuple of str
+        Top-level modules of that extra; one not importable skips the controller.
+    """
+
+    horizons: tuple[int, ...]
+    arms: tuple[str, ...]
+    extra: str | None = None
+    modules: tuple[str, ...] = ()
+
+
+#: Controllers measured on part of the axes.  nmpc_acados (issue 23): generated C code per horizon,
+#: compiled on first use (minutes for a sweep over every n_c and arm), so the n_c of the issue on
+#: the paper's arm only.  A name the catalogue does not have is ignored.
+PEERS: dict[str, Peer] = {
+    "nmpc_acados": Peer((5, 10, 20), ("puma560",), "peers", ("acados_template", "casadi")),
+}
+
+
+def missing_extra(name: str) -> str | None:
+    """Why controller ``name`` cannot run here (``'pip install "riapc[peers]" (no module casadi)'``),
+    or None when it can (every controller outside :data:`PEERS`, and a peer whose modules import)."""
+    peer = PEERS.get(name)
+    if peer is None or peer.extra is None:
+        return None
+    for mod in peer.modules:
+        try:
+            found = importlib.util.find_spec(mod) is not None
+        except (ImportError, ValueError):
+            found = False
+        if not found:
+            return f'pip install "riapc[{peer.extra}]" (no module {mod})'
+    return None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,7 +150,7 @@ class Config:
         """``"riapc native state"``, ``"qp_mpc daqp"``, ``"lq numpy"``..."""
         d = dict(self.changes)
         parts = [self.controller]
-        if self.controller != "qp_mpc":
+        if self.controller not in catalogue.CATALOGUE or len(catalogue.get(self.controller).cores) > 1:
             parts.append(self.core)
         parts += [str(d[k]) for k in ("linearization", "qp_solver") if k in d]
         if d.get("interpolation", "lm") != "lm":
@@ -243,14 +293,24 @@ def configurations(arms: dict[str, Arm], horizons: tuple[int, ...], controllers:
     On every arm: every variant of every controller at n_c = :data:`BASE_HORIZON` (the peers and
     the cost against joints).  On the PUMA-560: also every variant of each controller that reads
     ``horizon`` at every other n_c of ``horizons`` (the cost against n_c), and riapc with the LMT
-    interpolation (numpy) at the base horizon.
+    interpolation (numpy) at the base horizon.  A controller of :data:`PEERS` only on its arms and
+    at its horizons (those of ``horizons`` and the base horizon); without its extra, each of those
+    configurations is skipped with the ``pip install`` to run (:func:`missing_extra`).
     """
     controllers = catalogue.names() if controllers is None else tuple(controllers)
     out: list[tuple[Config, ControllerSettings]] = []
     skipped: list[dict[str, str]] = []
 
+    missing = {name: missing_extra(name) for name in controllers}
+
     def add(arm: Arm, name: str, nc: int, ch: dict[str, Any]) -> None:
         cfg = Config(arm.name, name, ch["core"], nc, tuple(sorted(ch.items())))
+        peer = PEERS.get(name)
+        if peer is not None and (arm.name not in peer.arms or nc not in peer.horizons):
+            return
+        if missing[name] is not None:
+            skipped.append({"config": cfg.key, "reason": missing[name]})
+            return
         try:
             settings = arm.settings.replace(horizon=nc, **ch)
         except SettingsError as exc:

@@ -145,7 +145,7 @@ def bench_figure(results: Sequence[Mapping[str, Any]], controller_order: Sequenc
     for i, lab in enumerate(labels):
         words = lab.split()
         color = (colors or {}).get(words[0]) or cmap(i % 10)
-        style = dict(color=color, ls="--" if "numpy" in words else "-", marker=markers.get(words[1], "o"),
+        style = dict(color=color, ls="--" if "numpy" in words else "-", marker=markers.get(words[1] if len(words) > 1 else "", "o"),
                      mfc="none" if any(w in words for w in ("reference", "daqp", "lmt")) else color, ms=5, lw=1.3)
         if "reference" in words:
             style["ls"] = ":" if "numpy" in words else "-."
