@@ -72,7 +72,7 @@ class Peer:
 #: compiled on first use (minutes for a sweep over every n_c and arm), so the n_c of the issue on
 #: the paper's arm only.  A name the catalogue does not have is ignored.
 PEERS: dict[str, Peer] = {
-    "nmpc_acados": Peer((5, 10, 20), ("puma560",), "peers", ("acados_template", "casadi")),
+    "nmpc_acados": Peer((5, 10, 20), ("puma560",), "peers", ("acados", "casadi")),
 }
 
 
