@@ -23,7 +23,7 @@ pytest.importorskip("distributed")
 #: case -> (controller, settings overrides, modules of its extra, the cache kind of what it generates)
 CASES = {
     "riapc reference table": ("riapc", (("linearization", "reference"),), (), "linearization"),
-    "nmpc_acados generated solver": ("nmpc_acados", (), ("acados", "casadi"), "nmpc_acados"),
+    "nmpc_acados generated solver": ("nmpc_acados", (), ("acados", "casadi"), "acados"),
 }
 
 
