@@ -15,6 +15,7 @@ from __future__ import annotations
 __all__ = [
     "RiapcError",
     "SettingsError",
+    "MissingExtraError",
     "ConventionError",
     "RiccatiError",
     "ControllerInputError",
@@ -41,6 +42,11 @@ class RiapcError(ValueError):
 # ---------------------------------------------------------------- control
 class SettingsError(RiapcError):
     """An impossible controller setting; the message names the field."""
+
+
+class MissingExtraError(SettingsError):
+    """A controller whose optional dependencies (an extra such as ``riapc[peers]``) are not installed;
+    the message names the extra."""
 
 
 class ConventionError(RiapcError):

@@ -10,7 +10,7 @@ Examples
 --------
 >>> from riapc.control import catalogue
 >>> catalogue.names()
-('lq', 'lq_robust', 'iapc', 'riapc', 'qp_mpc')
+('lq', 'lq_robust', 'iapc', 'riapc', 'qp_mpc', 'nmpc_acados')
 >>> catalogue.get("riapc").cores
 ('native', 'numpy')
 >>> catalogue.fmu_names()
@@ -68,6 +68,10 @@ class ControllerEntry:
         Compared by default by a scenario that names no ``controllers`` (the paper's three).
     color, linestyle : str
         Line style of its curves in the figures.
+    extra : str or None
+        The optional extra of riapc its implementation needs (``"peers"``: ``pip install "riapc[peers]"``);
+        None: the base install runs it (``riapc bench`` skips a peer without its extra:
+        :data:`riapc.experiments.bench_setup.PEERS`).
     """
 
     name: str
@@ -80,6 +84,7 @@ class ControllerEntry:
     compared: bool = False
     color: str | None = None
     linestyle: str = "-"
+    extra: str | None = None
 
     @property
     def cores(self) -> tuple[str, ...]:
@@ -111,6 +116,14 @@ CATALOGUE: dict[str, ControllerEntry] = {
                         ("sample_time", "state_weight", "input_weight", "tau_max", "dq_max", "horizon",
                          "relinearize_every", "discretization", "gain_tolerance", "newton_max_iterations", "qp_solver"),
                         fmu=False, color="tab:purple", linestyle=":"),
+        # "numpy": the core names riapc's implementation layer (CORES); this one is Python driving acados'
+        # generated C, as qp_mpc is Python driving OSQP/DAQP (the extra "peers", riapc.control.nmpc_acados).
+        ControllerEntry("nmpc_acados", "nonlinear MPC by acados, SQP-RTI + HPIPM (the optimisation peer; extra "
+                        "'peers'; not in the FMU)",
+                        {"numpy": "riapc.control.nmpc_acados:NmpcAcadosController"},
+                        ("sample_time", "state_weight", "input_weight", "tau_max", "dq_max", "horizon",
+                         "discretization", "gain_tolerance", "newton_max_iterations"),
+                        fmu=False, color="tab:orange", linestyle="-.", extra="peers"),
     )
 }  # fmt: skip
 

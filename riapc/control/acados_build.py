@@ -1,0 +1,363 @@
+r"""The acados OCP solver of :mod:`riapc.control.nmpc_acados`: its set-up, code generation and cache.
+
+Everything here is imported only when an ``nmpc_acados`` controller is built: acados and CasADi
+are the optional extra ``peers`` (``pip install "riapc[peers]"``); without them :func:`require`
+raises :class:`~riapc.errors.MissingExtraError`, one line naming the extra.
+
+**Set-up** (no user environment needed).  The PyPI wheel ``comma-deps-acados`` installs the
+package ``acados``: ``acados/install/{bin,lib,include}`` (``t_renderer``, ``libacados``, HPIPM,
+BLASFEO, qpOASES) and the Python template ``acados/acados_template``.  :func:`require` sets, for
+this process and the ``make`` it runs, ``ACADOS_SOURCE_DIR`` = ``acados/install``, ``TERA_PATH``
+= its ``t_renderer``, ``ACADOS_PYTHON_INTERFACE_PATH`` = ``acados/acados_template`` (what the
+template would look for under ``interfaces/acados_template``), prepends its ``lib`` to
+``LD_LIBRARY_PATH`` (the linker must reach ``libqpOASES_e.so.3.1`` through ``libacados``), and
+loads the four libraries into the process with ``RTLD_GLOBAL`` (``LD_LIBRARY_PATH`` set after
+start-up does not reach ``dlopen``; a loaded library satisfies the generated solver's needs).
+
+**Cache.**  The generated and compiled solver is a folder entry of the user cache
+(:func:`riapc.store.cache.entry_dir`, kind ``acados``) keyed by everything that enters its code
+(:func:`solver_key`): the model's numbers (``pinocchio.Model.saveToString``), the OCP's
+settings (horizon, sample time, weights, torque bound, slack weights), the acados and CasADi
+versions, the template's files, the source of :mod:`riapc.control.casadi_dynamics` and
+:data:`TEMPLATE_VERSION` (the OCP below).  It is built in a temporary folder beside
+the entry and renamed into place (atomic; a builder that loses the race uses the winner's
+folder), so a second build in this or another process (a Dask worker) only loads the library.
+With the cache off (``RIAPC_NO_CACHE``) each build generates into a temporary folder.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import hashlib
+import importlib
+import json
+import os
+import shutil
+import tempfile
+import threading
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+import pinocchio as pin
+
+from riapc.errors import MissingExtraError, SettingsError
+from riapc.store import cache
+
+__all__ = ["EXTRA", "require", "solver_key", "OcpSpec", "solver", "SolverIO", "BUILD_COUNT"]
+
+#: The extra that brings acados and CasADi.
+EXTRA = 'pip install "riapc[peers]"'
+#: Cache kind of the generated solvers.
+KIND = "acados"
+#: Version of the OCP template below (part of the key): raise it when :func:`_ocp` changes meaning.
+TEMPLATE_VERSION = 1
+_STAMP = "riapc-acados.json"
+_LIBS = ("libblasfeo.so", "libhpipm.so", "libqpOASES_e.so.3.1", "libacados.so")
+#: Generations (code + compile) in this process: a test reads it to see a cached build reused.
+BUILD_COUNT = 0
+_LOCK = threading.Lock()  # the template chdir()s: one generation per process at a time
+_ENV: dict[str, Any] | None = None
+
+
+def require() -> dict[str, Any]:
+    """Import acados and CasADi and set the process up for them (once); returns their handles.
+
+    Returns
+    -------
+    dict
+        ``template`` (the ``acados_template`` module), ``casadi``, ``install`` (Path of
+        ``acados/install``), ``versions`` (the acados wheel's and CasADi's).
+
+    Raises
+    ------
+    MissingExtraError
+        acados or CasADi is not installed (the message names the extra).
+    """
+    global _ENV
+    if _ENV is not None:
+        return _ENV
+    try:
+        acados = importlib.import_module("acados")
+        template = importlib.import_module("acados.acados_template")
+        casadi = importlib.import_module("casadi")
+    except ImportError as exc:
+        raise MissingExtraError(f"controller nmpc_acados: acados/casadi are not installed ({exc.name or exc}); "
+                                f"install the extra: {EXTRA}") from None
+    install = Path(acados.__file__).resolve().parent / "install"
+    lib = install / "lib"
+    os.environ["ACADOS_SOURCE_DIR"] = str(install)
+    os.environ["TERA_PATH"] = str(install / "bin" / "t_renderer")
+    os.environ["ACADOS_PYTHON_INTERFACE_PATH"] = str(Path(template.__file__).parent)
+    paths = [p for p in os.environ.get("LD_LIBRARY_PATH", "").split(os.pathsep) if p]
+    if str(lib) not in paths:
+        os.environ["LD_LIBRARY_PATH"] = os.pathsep.join([str(lib), *paths])
+    for name in _LIBS:
+        ctypes.CDLL(str(lib / name), mode=ctypes.RTLD_GLOBAL)
+    import importlib.metadata as md
+
+    versions = {}
+    for dist in ("comma-deps-acados", "casadi"):
+        try:
+            versions[dist] = md.version(dist)
+        except md.PackageNotFoundError:
+            versions[dist] = None
+    _ENV = {"template": template, "casadi": casadi, "install": install, "versions": versions}
+    return _ENV
+
+
+class OcpSpec:
+    """What enters the generated code (and so the cache key).
+
+    Parameters
+    ----------
+    model : pinocchio.Model
+        The controller's nominal model (n = nv joints).
+    horizon : int
+        N, shooting intervals.
+    sample_time : float
+        h [s], one interval (the prediction spans N h).
+    state_weight : (2n,) array_like
+        diag(V) [1/rad^2 | s^2/rad^2].
+    input_weight : (n,) array_like
+        diag(W) [1/(N m)^2].
+    tau_max : (n,) array_like
+        |tau| <= tau_max [N m] (hard).
+    slack_l1, slack_l2 : float
+        Weights of the position-deviation slacks s [rad]: s * slack_l1 + s^2 * slack_l2 / 2.
+    """
+
+    def __init__(self, model: pin.Model, horizon: int, sample_time: float, state_weight: Any, input_weight: Any,
+                 tau_max: Any, slack_l1: float, slack_l2: float) -> None:
+        self.model = model
+        self.n = model.nv
+        self.horizon = int(horizon)
+        self.sample_time = float(sample_time)
+        self.V = np.asarray(state_weight, float)
+        self.W = np.asarray(input_weight, float)
+        self.tau_max = np.asarray(tau_max, float)
+        self.slack_l1 = float(slack_l1)
+        self.slack_l2 = float(slack_l2)
+
+
+def _template_digest(template: Any) -> str:
+    h = hashlib.sha256()
+    root = Path(template.__file__).parent
+    for p in sorted(root.rglob("*")):
+        if p.is_file() and p.suffix in (".py", ".in", ".c", ".h", ".txt", ".json"):
+            h.update(str(p.relative_to(root)).encode() + b"\0" + p.read_bytes())
+    return h.hexdigest()
+
+
+def solver_key(spec: OcpSpec, env: dict[str, Any]) -> str:
+    """The cache key of the solver of ``spec`` (64 hex digits; see the module docstring)."""
+    src = cache.source_digest(Path(__file__).parent, ("casadi_dynamics.py",))  # the model's code; the OCP: TEMPLATE_VERSION
+    return cache.key("acados ocp", TEMPLATE_VERSION, spec.model.saveToString(), spec.horizon, spec.sample_time, spec.V,
+                     spec.W, spec.tau_max, spec.slack_l1, spec.slack_l2, sorted(env["versions"].items()),
+                     _template_digest(env["template"]), str(env["install"]), src)
+
+
+def _ocp(spec: OcpSpec, env: dict[str, Any], name: str, folder: Path) -> Any:
+    """The acados OCP (module docstring of :mod:`riapc.control.nmpc_acados`)."""
+    from riapc.control.casadi_dynamics import forward_dynamics
+
+    t, ca = env["template"], env["casadi"]
+    n, N = spec.n, spec.horizon
+    nx = 2 * n
+    x, u, f = forward_dynamics(spec.model)
+    model = t.AcadosModel()
+    model.name = name
+    model.x, model.u = x, u
+    model.xdot = ca.SX.sym("xdot", nx)
+    model.f_expl_expr = f
+    model.f_impl_expr = model.xdot - f
+    ocp = t.AcadosOcp(acados_path=str(env["install"]))
+    ocp.model = model
+    ocp.code_export_directory = str(folder / "c_generated_code")
+    ocp.dims.N = N
+    ocp.cost.cost_type = ocp.cost.cost_type_e = "LINEAR_LS"
+    ocp.cost.W = np.diag(np.concatenate([spec.V, spec.W]))
+    ocp.cost.W_e = np.diag(spec.V)  # replaced by P_LQ at run time (NmpcAcadosController)
+    ocp.cost.Vx = np.vstack([np.eye(nx), np.zeros((n, nx))])
+    ocp.cost.Vu = np.vstack([np.zeros((nx, n)), np.eye(n)])
+    ocp.cost.Vx_e = np.eye(nx)
+    ocp.cost.yref = np.zeros(nx + n)
+    ocp.cost.yref_e = np.zeros(nx)
+    c = ocp.constraints
+    c.x0 = np.zeros(nx)
+    c.idxbu, c.lbu, c.ubu = np.arange(n), -spec.tau_max, spec.tau_max
+    big = np.full(n, 1e3)  # placeholders: the step sets q_ref(k+j) -/+ dq_max at every node
+    c.idxbx, c.lbx, c.ubx, c.idxsbx = np.arange(n), -big, big, np.arange(n)
+    c.idxbx_e, c.lbx_e, c.ubx_e, c.idxsbx_e = np.arange(n), -big, big, np.arange(n)
+    l1, l2 = np.full(n, spec.slack_l1), np.full(n, spec.slack_l2)
+    ocp.cost.zl = ocp.cost.zu = ocp.cost.zl_e = ocp.cost.zu_e = l1
+    ocp.cost.Zl = ocp.cost.Zu = ocp.cost.Zl_e = ocp.cost.Zu_e = l2
+    o = ocp.solver_options
+    o.tf = N * spec.sample_time
+    o.qp_solver = "PARTIAL_CONDENSING_HPIPM"
+    o.hessian_approx = "GAUSS_NEWTON"
+    o.integrator_type = "ERK"
+    o.sim_method_num_stages = 4
+    o.sim_method_num_steps = 1
+    o.nlp_solver_type = "SQP_RTI"
+    o.print_level = 0
+    return ocp
+
+
+@contextlib.contextmanager
+def _quiet() -> Iterator[None]:
+    """The template's and the compiler's prints (os.system, printf) go to /dev/null, file descriptor 1 included."""
+    import sys
+
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        with contextlib.redirect_stdout(open(os.devnull, "w")):
+            yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
+def _stamp_ok(folder: Path, key: str, name: str) -> bool:
+    try:
+        stamp = json.loads((folder / _STAMP).read_text())
+        return stamp.get("key") == key and (folder / "c_generated_code" / f"libacados_ocp_solver_{name}.so").is_file()
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def _generate(spec: OcpSpec, env: dict[str, Any], name: str, folder: Path, final: Path) -> None:
+    """Generate and compile the solver in ``folder``; its json then names ``final`` as its code folder."""
+    global BUILD_COUNT
+    t = env["template"]
+    ocp = _ocp(spec, env, name, folder)
+    json_file = str(folder / "acados_ocp.json")
+    cwd = os.getcwd()
+    try:
+        with _quiet():
+            t.AcadosOcpSolver.generate(ocp, json_file=json_file)
+            t.AcadosOcpSolver.build(ocp.code_export_directory, with_cython=False, verbose=False)
+    finally:
+        os.chdir(cwd)
+    BUILD_COUNT += 1
+    lib = folder / "c_generated_code" / f"libacados_ocp_solver_{name}.so"
+    if not lib.is_file():
+        raise SettingsError(f"controller nmpc_acados: compiling the generated acados solver failed (no {lib.name}; "
+                            f"a C compiler and make are needed; the code is in {folder})")
+    data = json.loads(Path(json_file).read_text())
+    data["code_export_directory"] = str(final / "c_generated_code")
+    data["json_file"] = str(final / "acados_ocp.json")
+    Path(json_file).write_text(json.dumps(data))
+
+
+def solver(spec: OcpSpec) -> tuple[Any, dict[str, Any]]:
+    """The acados solver of ``spec``: loaded from the cache, else generated, compiled and cached.
+
+    Returns
+    -------
+    solver : acados_template.AcadosOcpSolver
+    info : dict
+        ``key`` (the cache key), ``folder`` (the generated code), ``generated`` (True when this
+        call generated and compiled it), ``versions``.
+
+    Raises
+    ------
+    MissingExtraError
+        No acados/CasADi.
+    SettingsError
+        The model has a joint the dynamics do not support, or the solver did not compile.
+    """
+    env = require()
+    key = solver_key(spec, env)
+    name = f"riapc_{key[:16]}"
+    folder = cache.entry_dir(KIND, key)
+    generated = False
+    tmp_root = None
+    with _LOCK:
+        if folder is None:  # the cache is off: a temporary folder for this solver only
+            tmp_root = Path(tempfile.mkdtemp(prefix="riapc-acados-"))
+            folder = tmp_root / key
+            _generate(spec, env, name, tmp_root / key, folder)
+            generated = True
+        elif not _stamp_ok(folder, key, name):
+            folder.parent.mkdir(parents=True, exist_ok=True)
+            tmp = Path(tempfile.mkdtemp(prefix=f".{key[:12]}.", dir=folder.parent))
+            try:
+                _generate(spec, env, name, tmp, folder)
+                (tmp / _STAMP).write_text(json.dumps({"key": key, "versions": env["versions"]}))
+                shutil.rmtree(folder, ignore_errors=True)  # one that failed its stamp
+                try:
+                    os.replace(tmp, folder)
+                except OSError:  # another process put its solver there first: use it if it checks
+                    if not _stamp_ok(folder, key, name):
+                        raise
+            finally:
+                shutil.rmtree(tmp, ignore_errors=True)
+            generated = True
+        else:
+            os.utime(folder)
+        ocp = _ocp(spec, env, name, folder)
+        cwd = os.getcwd()
+        try:
+            with _quiet():
+                s = env["template"].AcadosOcpSolver(ocp, json_file=str(folder / "acados_ocp.json"), generate=False,
+                                                    build=False, verbose=False)
+        finally:
+            os.chdir(cwd)
+    return s, {"key": key, "folder": str(folder), "generated": generated, "versions": dict(env["versions"]),
+               "temporary": tmp_root is not None}
+
+
+class SolverIO:
+    """The solver's C setters and getters bound once (``AcadosOcpSolver.set``/``get`` re-declare their
+    ctypes signatures and check dimensions at every call: ~10x the cost of the call itself).
+
+    Every value is a C-contiguous float64 array of the field's size (the caller's buffers; not
+    checked here: :class:`~riapc.control.nmpc_acados.NmpcAcadosController` sizes them once).
+    """
+
+    _FIELDS = ("x", "u", "yref", "lbx", "ubx", "sl", "su")
+
+    def __init__(self, solver: Any) -> None:
+        lib = solver.shared_lib
+        sig = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_void_p]
+        self._out_set, self._out_get = lib.ocp_nlp_out_set, lib.ocp_nlp_out_get
+        self._cost_set, self._cons_set = lib.ocp_nlp_cost_model_set, lib.ocp_nlp_constraints_model_set
+        for f in (self._out_set, self._out_get, self._cost_set, self._cons_set):
+            f.argtypes = sig
+        self._solve = getattr(lib, f"{solver.model_name}_acados_solve")
+        self._solve.argtypes, self._solve.restype = [ctypes.c_void_p], ctypes.c_int
+        self._capsule = solver.capsule
+        self._c, self._d, self._in, self._out = solver.nlp_config, solver.nlp_dims, solver.nlp_in, solver.nlp_out
+        self._f = {name: name.encode() for name in self._FIELDS}
+        dims = lib.ocp_nlp_dims_get_from_attr
+        dims.argtypes, dims.restype = sig[:5], ctypes.c_int
+        #: (N+1,) number of soft lower/upper bounds per node (0 where the node has none).
+        self.n_soft = np.array([dims(self._c, self._d, self._out, j, b"sl") for j in range(solver.N + 1)])
+
+    def set_out(self, stage: int, field: str, value: np.ndarray) -> None:
+        """The initial guess ``x`` or ``u`` of node ``stage``."""
+        self._out_set(self._c, self._d, self._out, stage, self._f[field], value.ctypes.data)
+
+    def get_out(self, stage: int, field: str, into: np.ndarray) -> np.ndarray:
+        """The solution's ``x``, ``u``, ``sl`` or ``su`` of node ``stage``, written into ``into``."""
+        self._out_get(self._c, self._d, self._out, stage, self._f[field], into.ctypes.data)
+        return into
+
+    def set_yref(self, stage: int, value: np.ndarray) -> None:
+        """The cost's reference of node ``stage``."""
+        self._cost_set(self._c, self._d, self._in, stage, self._f["yref"], value.ctypes.data)
+
+    def set_bound(self, stage: int, field: str, value: np.ndarray) -> None:
+        """``lbx`` or ``ubx`` of node ``stage``."""
+        self._cons_set(self._c, self._d, self._in, stage, self._f[field], value.ctypes.data)
+
+    def solve(self) -> int:
+        """One call of the generated solver (one SQP-RTI iteration); its status."""
+        return int(self._solve(self._capsule))

@@ -1,0 +1,205 @@
+"""nmpc_acados (the acados NMPC peer, issue 23): its dynamics, closed loop, warm start, cache and errors.
+
+Every test that needs acados or CasADi skips without the extra ``peers`` (``pip install ".[peers]"``;
+CI installs ".[test]" only); the missing-extra error and the import-freedom of riapc run always.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from riapc.control import acados_build
+from riapc.control.controllers import make_controller
+from riapc.control.settings import ControllerSettings
+from riapc.errors import MissingExtraError, SettingsError
+from riapc.model import plant as pl
+from riapc.model import robots, trajectory
+from riapc.sim.simulate import simulate
+
+EXTRA_REASON = 'the extra "peers" is not installed (pip install ".[peers]")'
+
+
+def _need(module: str):
+    return pytest.importorskip(module, reason=EXTRA_REASON)
+
+
+def _two_link() -> pin.Model:
+    """A small arm (a revolute and a prismatic joint) whose solver compiles in seconds."""
+    m = pin.Model()
+    j1 = m.addJoint(0, pin.JointModelRZ(), pin.SE3.Identity(), "j1")
+    m.appendBodyToJoint(j1, pin.Inertia.FromBox(2.0, 0.1, 0.1, 0.5), pin.SE3(np.eye(3), np.array([0.25, 0, 0])))
+    j2 = m.addJoint(j1, pin.JointModelPX(), pin.SE3(np.eye(3), np.array([0.5, 0, 0])), "j2")
+    m.appendBodyToJoint(j2, pin.Inertia.FromBox(1.0, 0.1, 0.1, 0.3), pin.SE3.Identity())
+    return m
+
+
+# ------------------------------------------------------------------ always (with or without the extra)
+def test_importing_riapc_and_the_catalogue_imports_neither_acados_nor_casadi() -> None:
+    code = ("import sys, riapc, riapc.cli; from riapc.control import catalogue, factory; catalogue.names(); "
+            "factory.resolve_core('nmpc_acados', __import__('riapc.control.settings', fromlist=['x']).ControllerSettings()); "
+            "print(sorted({m.split('.')[0] for m in sys.modules} & {'acados', 'casadi'}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
+def test_a_missing_extra_is_one_line_naming_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    real = acados_build.importlib.import_module
+
+    def no_acados(name: str, *a):
+        if name.split(".")[0] in ("acados", "casadi"):
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+        return real(name, *a)
+
+    monkeypatch.setattr(acados_build, "_ENV", None)
+    monkeypatch.setattr(acados_build.importlib, "import_module", no_acados)
+    with pytest.raises(MissingExtraError, match=r'pip install "riapc\[peers\]"') as err:
+        make_controller("nmpc_acados", robots.puma560(), trajectory.default_reference())
+    assert "\n" not in str(err.value) and isinstance(err.value, SettingsError)
+
+
+def test_not_in_the_fmu() -> None:
+    from riapc.control import catalogue
+
+    assert "nmpc_acados" not in catalogue.fmu_names()
+    assert catalogue.get("nmpc_acados").cores == ("numpy",) and catalogue.get("nmpc_acados").extra == "peers"
+
+
+# ------------------------------------------------------------------ dynamics (CasADi only)
+@pytest.mark.parametrize("arm", ["puma560", "ur5", "panda"])
+def test_symbolic_dynamics_equal_pinocchio_aba(arm: str) -> None:
+    """60 seeded random states: |a_casadi - a_pin| <= 1e-10 (|a| + 1).
+
+    Both evaluate the same recursion in float64, in another order: the difference is rounding,
+    ~ n eps cond(M) (|a| + |M^-1 b|) (the +1 is the scale of |M^-1 b| in rad/s^2 where a ~ 0).  With
+    cond(M) <= 1e4 (asserted: the Panda's 0.1 kg fingers give the largest) and n <= 9 that is
+    <= 2e-11, inside the issue's 1e-10.
+    """
+    ca = _need("casadi")
+    from riapc.control import casadi_dynamics
+
+    model = robots.load(arm)
+    data = model.createData()
+    x, u, xdot = casadi_dynamics.forward_dynamics(model)
+    f = ca.Function("f", [x, u], [xdot])
+    rng = np.random.default_rng(23)
+    n = model.nv
+    lo = np.where(np.isfinite(model.lowerPositionLimit), model.lowerPositionLimit, -np.pi)
+    hi = np.where(np.isfinite(model.upperPositionLimit), model.upperPositionLimit, np.pi)
+    for _ in range(60):
+        q, v, tau = rng.uniform(lo, hi), rng.uniform(-2.0, 2.0, n), rng.uniform(-30.0, 30.0, n)
+        a = pin.aba(model, data, q, v, tau)
+        assert np.linalg.cond(pin.crba(model, data, q)) <= 1e4
+        out = np.asarray(f(np.concatenate([q, v]), tau)).ravel()
+        assert np.array_equal(out[:n], v)
+        assert np.max(np.abs(out[n:] - a) / (np.abs(a) + 1.0)) <= 1e-10
+
+
+def test_an_unsupported_joint_is_a_clear_error() -> None:
+    _need("casadi")
+    from riapc.control import casadi_dynamics
+
+    m = pin.Model()
+    m.addJoint(0, pin.JointModelSpherical(), pin.SE3.Identity(), "ball")
+    with pytest.raises(SettingsError, match=r"^model: joint 'ball' is a JointModelSpherical; .*revolute and prismatic"):
+        casadi_dynamics.joint_axes(m)
+
+
+# ------------------------------------------------------------------ the solver (acados)
+@pytest.fixture(scope="module")
+def puma():
+    _need("acados")
+    _need("casadi")
+    model, ref = robots.puma560(), trajectory.default_reference()
+    return model, ref, make_controller("nmpc_acados", model, ref, ControllerSettings())
+
+
+def _jump_run(controller, model, ref):
+    jump = (pl.Disturbance(4.8, "position_jump", np.array([0, 0.2, 0.2, 0, 0, 0.0])),)
+    k = ref.index(4.75)
+    p = pl.Plant(model, pl.PlantSettings(tau_max=robots.PUMA560_TAU_MAX, disturbances=jump), ref.q[k], ref.qd[k])
+    p.t = 4.75
+    return simulate(controller, p, ref, 4.75, 5.05)
+
+
+def test_closed_loop_tracks_and_recovers_from_a_jump(puma) -> None:
+    """0.3 s of the nominal PUMA-560 around a 0.2 rad jump of joints 2-3: hard torque bound, every
+    solve successful, and the jump recovered at least as far as RIAPC's own run recovers it (NMPC
+    minimises cost (1) on the nonlinear model; RIAPC blends towards the slower mean-level gain)."""
+    model, ref, c = puma
+    c.reset()
+    tr = _jump_run(c, model, ref)
+    assert tr.saturated.sum() == 0 and tr.feasible.all()
+    assert np.all(np.abs(tr.tau) <= np.array(robots.PUMA560_TAU_MAX))  # clipped to tau_M: not saturated
+    riapc = _jump_run(make_controller("riapc", model, ref, ControllerSettings()), model, ref)
+    assert np.abs(tr.error[-1]).max() <= np.abs(riapc.error[-1]).max()  # measured 0.144 against 0.169 rad
+    assert np.abs(tr.error[-1]).max() < 0.8 * 0.2
+
+
+def test_warm_start_is_the_previous_solution_shifted(puma) -> None:
+    model, ref, c = puma
+    c.reset()
+    k = ref.index(3.0)
+    c.step(3.0, ref.q[k] + 0.01, ref.qd[k])
+    X1, U1 = c._X.copy(), c._U.copy()
+    c.step(3.001, ref.q[k + 1] + 0.01, ref.qd[k + 1])
+    assert np.array_equal(c._Xg[1:-1], X1[2:]) and np.array_equal(c._Xg[-1], X1[-1])
+    assert np.array_equal(c._Ug[:-1], U1[1:]) and np.array_equal(c._Ug[-1], U1[-1])
+    c.reset()
+    assert c._X is None and c._U is None
+
+
+def test_a_failed_solve_is_an_infeasible_step(puma, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Status != 0: feasible=False, the solver's u_0 clipped to tau_M, the next step from the reference."""
+    model, ref, c = puma
+    c.reset()
+    real = c._io.solve
+    monkeypatch.setattr(c._io, "solve", lambda: (real(), 4)[1])  # ACADOS_QP_FAILURE
+    k = ref.index(3.0)
+    tau, info = c.step(3.0, ref.q[k] + 0.3, ref.qd[k])
+    assert not info.feasible and c.last_status == 4 and c._X is None
+    assert np.all(np.abs(tau) <= np.array(robots.PUMA560_TAU_MAX))
+    monkeypatch.undo()
+    tau, info = c.step(3.001, ref.q[k + 1], ref.qd[k + 1])
+    assert info.feasible and c.last_status == 0
+
+
+def test_a_slack_is_reported_as_a_violation(puma) -> None:
+    """A deviation beyond x~max that the torque bound cannot undo within the horizon plans a slack > 0."""
+    model, ref, c = puma
+    c.reset()
+    k = ref.index(3.0)
+    _, info = c.step(3.0, ref.q[k], ref.qd[k])
+    assert info.violation == 0.0
+    c.reset()
+    _, info = c.step(3.0, ref.q[k] + np.array([0, 0, 0, 0.5, 0, 0]), ref.qd[k])  # 5 x~max on joint 4
+    assert info.violation > 0.0
+
+
+def test_the_generated_solver_is_cached_and_reused(cache_dir, tmp_path) -> None:
+    """Generation + compile once per key; a second build here or in another process only loads it."""
+    _need("acados")
+    _need("casadi")
+    model = _two_link()
+    s = ControllerSettings.generic(2, tau_max=20.0, horizon=3)
+    before = acados_build.BUILD_COUNT
+    c1 = make_controller("nmpc_acados", model, None, s)
+    assert c1.build_info["generated"] and acados_build.BUILD_COUNT == before + 1
+    folder = c1.build_info["folder"]
+    assert folder.startswith(str(cache_dir))
+    c2 = make_controller("nmpc_acados", model, None, s)
+    assert not c2.build_info["generated"] and acados_build.BUILD_COUNT == before + 1 and c2.build_info["folder"] == folder
+    urdf_free = ("import numpy as np, pinocchio as pin, sys; sys.path.insert(0, %r); from test_nmpc_acados import _two_link; "
+                 "from riapc.control.controllers import make_controller; from riapc.control.settings import ControllerSettings; "
+                 "from riapc.control import acados_build as ab; "
+                 "c = make_controller('nmpc_acados', _two_link(), None, ControllerSettings.generic(2, tau_max=20.0, horizon=3)); "
+                 "print(c.build_info['generated'], ab.BUILD_COUNT, c.build_info['folder'])") % str(
+                     __import__("pathlib").Path(__file__).parent)
+    out = subprocess.run([sys.executable, "-c", urdf_free], capture_output=True, text=True, check=True).stdout.split()
+    assert out[-3:] == ["False", "0", folder]
+    c3 = make_controller("nmpc_acados", model, None, s.replace(horizon=4))  # another key
+    assert c3.build_info["generated"] and c3.build_info["folder"] != folder
