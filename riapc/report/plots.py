@@ -21,7 +21,11 @@ from riapc.sim.simulate import Trace
 
 __all__ = [
     "plot_reference", "ee_path", "plot_task_space", "plot_link", "plot_link_column", "plot_rho", "pyplot", "save_png", "FigureScenario",
+    "envelope",
 ]
+
+#: Buckets per pixel of the figure's width that :func:`envelope` keeps the extremes of.
+ENVELOPE_PER_PIXEL = 2
 
 
 class FigureScenario(Protocol):
@@ -115,6 +119,51 @@ def plot_reference(reference: Reference, model: pin.Model, path: str | Path, fra
             a2.set_xlabel("t [s]")
     fig.tight_layout()
     return save_png(fig, path)
+
+
+def envelope(x: np.ndarray, y: np.ndarray, buckets: int) -> tuple[np.ndarray, np.ndarray]:
+    """The samples of the line ``(x, y)`` that can show at a resolution of ``buckets`` columns (M4).
+
+    The samples are cut into ``buckets`` runs of equal length; of each run, its first and last
+    sample and those of its minimum and maximum are kept, in their order.  A line drawn through
+    them passes through the same extremes in every run as the whole line, so at ``buckets`` at
+    least the pixel columns of the axes it looks the same (Jugel et al., "M4: a visualization-oriented
+    time series data aggregation", VLDB 2014), while the drawing, and matplotlib's ``loc="best"``
+    legend placement that tests every vertex, get a few thousand vertices instead of tens of
+    thousands.  A line with a non-finite value (matplotlib breaks it there), or short enough, is
+    returned as it is.
+
+    Parameters
+    ----------
+    x, y : (N,) ndarray
+        The line (``x`` increasing, e.g. time [s]).
+    buckets : int
+        Columns of the resolution (e.g. twice the figure's width in pixels).
+
+    Returns
+    -------
+    x, y : (M,) ndarray
+        ``M <= 4 buckets`` samples of the line (the line itself when ``N <= 4 buckets``).
+    """
+    n = int(y.shape[0])
+    m = -(-n // max(1, int(buckets)))  # samples per run
+    if m <= 4 or not np.isfinite(y).all():
+        return x, y
+    runs = -(-n // m)
+    pad = np.empty(runs * m)
+    pad[:n] = y
+    pad[n:] = y[-1]  # the last run repeats its last sample: its extremes are unchanged
+    blocks = pad.reshape(runs, m)
+    base = np.arange(runs) * m
+    keep = np.concatenate((base, base + blocks.argmin(axis=1), base + blocks.argmax(axis=1),
+                           np.minimum(base + m - 1, n - 1), [n - 1]))
+    keep = np.unique(np.minimum(keep, n - 1))
+    return x[keep], y[keep]
+
+
+def _line(fig: Any, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`envelope` at :data:`ENVELOPE_PER_PIXEL` buckets per pixel of ``fig``'s width."""
+    return envelope(x, y, int(ENVELOPE_PER_PIXEL * fig.get_figwidth() * fig.dpi))
 
 
 def save_png(fig: Any, path: str | Path, dpi: int = 100) -> Path:
@@ -255,12 +304,12 @@ def plot_link_column(traces: Mapping[str, Trace], j: int, joint: int, tm: float,
         if not tr.t.size:
             continue
         st = _style(cname)
-        a_tau.plot(tr.t, tr.tau_applied[:, j], lw=1.2, label=f"{cname} (applied)", **st)
+        a_tau.plot(*_line(fig, tr.t, tr.tau_applied[:, j]), lw=1.2, label=f"{cname} (applied)", **st)
         if np.any(np.abs(tr.tau[:, j] - tr.tau_applied[:, j]) > 1e-9):
-            a_tau.plot(tr.t, tr.tau[:, j], lw=0.6, alpha=0.5, color=st.get("color"), ls=":", label=f"{cname} (command)")
+            a_tau.plot(*_line(fig, tr.t, tr.tau[:, j]), lw=0.6, alpha=0.5, color=st.get("color"), ls=":", label=f"{cname} (command)")
         big = max(big, float(np.nanmax(np.abs(tr.tau[:, j]))))
-        a_err.plot(tr.t, tr.error[:, j], lw=1.2, label=cname, **st)
-        a_alpha.plot(tr.t, tr.alpha, lw=1.2, label=cname, **st)
+        a_err.plot(*_line(fig, tr.t, tr.error[:, j]), lw=1.2, label=cname, **st)
+        a_alpha.plot(*_line(fig, tr.t, tr.alpha), lw=1.2, label=cname, **st)
     for a in (a_tau, a_err, a_alpha):
         for td in disturbance_times:
             a.axvline(td, color="k", lw=0.6, alpha=0.3)
@@ -305,7 +354,7 @@ def plot_rho(traces: Mapping[str, Trace], path: str | Path, title: str = "",
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(11, 4.5))
     for cname, tr in traces.items():
-        ax.plot(tr.t, tr.rho, lw=1.3, label=cname, **_style(cname))
+        ax.plot(*_line(fig, tr.t, tr.rho), lw=1.3, label=cname, **_style(cname))
     for td in disturbance_times:
         ax.axvline(td, color="k", lw=0.6, alpha=0.3)
     ax.set_xlabel("t [s]")
