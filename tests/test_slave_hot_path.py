@@ -51,6 +51,39 @@ def test_get_fast_path_equals_the_getters(cls) -> None:
         assert len(logged) == 2 and "refused" in logged[0]
 
 
+def _plain_set_real(slave, vrs, values):
+    """set_real element by element (what its hot path did before the runs)."""
+    for vr, v in zip(vrs, values):
+        arr, i = slave._real_inputs[vr]
+        arr[i] = v
+
+
+@pytest.mark.parametrize("cls", [PUMA560Plant, RIAPCController])
+def test_set_real_runs_write_what_the_element_loop_writes(cls) -> None:
+    """Random lists of Real inputs (runs, shuffles, repeats: the last value wins): the store ends as the
+    element-by-element writes leave it; a list with a parameter or an unknown vr, or a wrong count of values,
+    still takes the checked path (nothing written, a logged refusal)."""
+    a, b = cls(instance_name="a"), cls(instance_name="b")
+    rng = np.random.default_rng(11)
+    ours = sorted(a._real_inputs)
+    cases = [ours, ours[::-1], ours[:1], ours[:1] * 3, ours[2:5] + ours[:3]]
+    cases += [[int(v) for v in rng.choice(ours, rng.integers(1, 2 * len(ours)))] for _ in range(40)]
+    for vrs in cases:
+        values = rng.normal(size=len(vrs)).tolist()
+        a.set_real(vrs, values)
+        _plain_set_real(b, vrs, values)
+        assert all(np.array_equal(a._store[k], b._store[k]) for k in a._store), vrs
+    param = next(vr for vr, (_, var, _, _) in enumerate(a._spec) if var.type == "Real" and var.causality == "parameter")
+    logged: list[str] = []
+    a._log = lambda msg, status="error": logged.append(msg)  # type: ignore[method-assign]
+    before = {k: v.copy() for k, v in a._store.items()}
+    a.set_real([ours[0], 10**6], [1.0, 2.0])  # unknown vr: refused, nothing written
+    a.set_real([ours[0], ours[1]], [1.0])  # a value short: refused
+    a._phase = "step"
+    a.set_real([ours[0], param], [3.0, 4.0])  # a fixed parameter after initialisation: refused
+    assert all(np.array_equal(a._store[k], before[k]) for k in a._store) and len(logged) == 3
+
+
 def test_input_check_fast_path_gives_the_plain_message() -> None:
     """Every input value class (finite within the scale, at the scale, past it, +-inf, NaN) on a random joint:
     _check_inputs says None exactly when the plain loop finds nothing, else the plain loop's message."""

@@ -103,9 +103,11 @@ class TableSlave(StateMixin):
                 if var.type == "Real" and var.causality == "input":
                     self._real_inputs[vr] = (arr, i)
         # Per-call plans of the hot path, built on first use (the store's arrays never move):
-        # _check_inputs' (array, scale) pairs per name tuple, _get's runs (views of the arrays) per vr tuple.
+        # _check_inputs' (array, scale) pairs per name tuple, _get's runs (views of the arrays) per vr tuple,
+        # set_real's runs of Real inputs per vr tuple.
         self._input_plans: dict[tuple[str, ...], tuple[tuple[np.ndarray, float | None], ...]] = {}
         self._get_plans: dict[tuple[str, tuple[int, ...]], tuple[np.ndarray, ...]] = {}
+        self._set_plans: dict[tuple[int, ...], tuple[tuple[np.ndarray, int, int, int], ...]] = {}  # set_real's runs per vr tuple
         self._phase = "instantiated"
         self._start_time = 0.0
         self._init_error: str | None = "fmi2ExitInitializationMode has not succeeded"
@@ -306,13 +308,32 @@ class TableSlave(StateMixin):
     def get_string(self, vrs: Sequence[int]) -> list[str]:
         return self._get("String", vrs)
 
+    def _set_plan(self, vrs: tuple[int, ...]) -> tuple[tuple[np.ndarray, int, int, int], ...] | None:
+        """``vrs`` as runs of consecutive elements of Real inputs: ``(array, first, end, first value)``
+        each; None when one is not a Real input."""
+        runs: list[list[Any]] = []
+        for k, vr in enumerate(vrs):
+            if type(vr) is not int or vr not in self._real_inputs:
+                return None
+            arr, i = self._real_inputs[vr]
+            if runs and runs[-1][0] is arr and runs[-1][2] == i:
+                runs[-1][2] = i + 1
+            else:
+                runs.append([arr, i, i + 1, k])
+        return tuple((a, i, j, k) for a, i, j, k in runs)
+
     def set_real(self, vrs: Sequence[int], values: Sequence[float]) -> None:
-        if self._phase != "terminated":  # the hot path: only Real inputs, one value each
+        if self._phase != "terminated":  # the hot path: only Real inputs, one value each, written as whole runs
             try:
-                targets = [self._real_inputs[vr] for vr in vrs]
-                if len(targets) == len(values):
-                    for (arr, i), v in zip(targets, values):
-                        arr[i] = v
+                key = tuple(vrs)
+                plan = self._set_plans.get(key)
+                if plan is None:
+                    plan = self._set_plan(key)
+                    if plan is not None and len(self._set_plans) < 64:
+                        self._set_plans[key] = plan
+                if plan is not None and len(key) == len(values):
+                    for arr, i, j, k in plan:
+                        arr[i:j] = values[k:k + j - i]
                     return
             except Exception:  # noqa: BLE001 - anything else: the checked path
                 pass
