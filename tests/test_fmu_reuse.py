@@ -176,3 +176,29 @@ def test_ensure_fmus_builds_once_then_reuses(tmp_path, cache_dir, monkeypatch) -
     monkeypatch.setattr(fmubuild, "build", real_build)
     monkeypatch.setenv(cache.ENV_OFF, "1")  # off: built into <out>/fmu as before the cache
     assert [f.parent for f in fmus.ensure_fmus(tmp_path / "run3", dist=nodist)] == [tmp_path / "run3" / "fmu"] * 2
+
+
+def test_ensure_fmus_packages_the_native_pair_once_then_reuses(tmp_path, cache_dir, monkeypatch) -> None:
+    """The native pair (``--fmu native``) too: packaged once into the cache (issue 22: it was zipped again,
+    reference.txt and all, by every run from an empty folder), then copied into each run's <out>/fmu/native."""
+    from riapc.experiments import fmus
+    from riapc.fmi import native_build
+
+    first = fmus.ensure_fmus(tmp_path / "run1", kind="native")
+    assert [f.parent for f in first] == [tmp_path / "run1" / "fmu" / "native"] * 2
+    assert [fmus.fmu_kind(f) for f in first] == ["native", "native"]
+    (kept,) = (cache_dir / fmu_reuse.KIND).iterdir()
+    assert [(kept / f.name).read_bytes() for f in first] == [f.read_bytes() for f in first]
+    real_build = native_build.build
+
+    def no_build(*args, **kwargs):
+        raise AssertionError("packaged again")
+
+    monkeypatch.setattr(native_build, "build", no_build)
+    second = fmus.ensure_fmus(tmp_path / "run2", kind="native")
+    assert [f.read_bytes() for f in second] == [f.read_bytes() for f in first]
+    with pytest.raises(AssertionError, match="packaged again"):  # FMI 3.0 is another key: packaged
+        fmus.ensure_fmus(tmp_path / "run3", kind="native", fmi_version=3)
+    monkeypatch.setattr(native_build, "build", real_build)
+    monkeypatch.setenv(cache.ENV_OFF, "1")  # off: packaged into <out>/fmu/native as before the cache
+    assert [f.parent for f in fmus.ensure_fmus(tmp_path / "run4", kind="native")] == [tmp_path / "run4" / "fmu" / "native"] * 2

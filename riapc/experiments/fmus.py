@@ -18,7 +18,7 @@ import numpy as np
 from riapc.control.settings import ControllerSettings
 from riapc.errors import FmuScenarioError, RiapcError, RunnerError
 from riapc.experiments import fmu_reuse, scenario as scen
-from riapc.fmi import description, fmubuild, native_build, parameters
+from riapc.fmi import description, fmubuild, interfaces, native_build, parameters
 from riapc.installed import compiled_path
 from riapc.model import robots, trajectory
 
@@ -125,8 +125,10 @@ def ensure_fmus(out: str | Path, dist: str | Path = "dist", kind: str = "python"
 
     ``kind="native"``: the native FMUs (no Python inside) in ``<out>/fmu/native`` (``fmi_version=3``:
     the FMI 3.0 ones in ``<out>/fmu/native-fmi3``), packaged from the binaries ``pip install .``
-    compiled (:func:`riapc.fmi.native_build.build_all`) unless those there are newer than the
-    binaries and the sources.  The pythonfmu FMUs are FMI 2.0 only.
+    compiled (:func:`riapc.fmi.native_build.build`) unless those there are newer than the
+    binaries and the sources; packaged once into the user cache, keyed by the same inputs as the
+    pythonfmu pair with the binaries for the compiled core, and copied from there.  The pythonfmu
+    FMUs are FMI 2.0 only.
 
     Uses ``dist/`` when both FMUs there are newer than ``fmu_src/*.py`` and the bundled layers
     they run (``riapc/{errors,__init__}.py`` and ``riapc/`` :data:`FMU_LAYERS`), else ``<out>/fmu``
@@ -150,7 +152,10 @@ def ensure_fmus(out: str | Path, dist: str | Path = "dist", kind: str = "python"
         c, p = folder / CONTROLLER_FMU, folder / PLANT_FMU
         if _fresh(c, [*sources, *binaries]) and _fresh(p, [*sources, *binaries]):
             return c, p
-        return native_build.build_all(Path(out) / "fmu", fmi_version=fmi_version)
+        key = fmu_reuse.inputs_key(Path(__file__).resolve().parents[1], fmubuild.fmu_src_dir(),
+                                   [b for b in binaries if b.is_file()], ("native", f"fmi{fmi_version}"))
+        kept = fmu_reuse.reuse(key, (CONTROLLER_FMU, PLANT_FMU), lambda d: _package_native(d, fmi_version))
+        return _package_native(folder, fmi_version) if kept is None else fmu_reuse.copy_into(kept, folder)
     for folder in (Path(dist), Path(out) / "fmu"):
         c, p = folder / CONTROLLER_FMU, folder / PLANT_FMU
         if _fresh(c, sources) and _fresh(p, sources):
@@ -160,6 +165,12 @@ def ensure_fmus(out: str | Path, dist: str | Path = "dist", kind: str = "python"
                                ("pythonfmu", "fmi2"))
     kept = fmu_reuse.reuse(key, (CONTROLLER_FMU, PLANT_FMU), _build)
     return _build(Path(out) / "fmu") if kept is None else fmu_reuse.copy_into(kept, Path(out) / "fmu")
+
+
+def _package_native(folder: Path, fmi_version: int) -> tuple[Path, Path]:
+    """Package the native pair into ``folder`` itself (:func:`riapc.fmi.native_build.build`, both tables)."""
+    return (native_build.build(interfaces.CONTROLLER, folder, fmi_version=fmi_version),
+            native_build.build(interfaces.PLANT, folder, fmi_version=fmi_version))
 
 
 def _build(folder: Path) -> tuple[Path, Path]:
