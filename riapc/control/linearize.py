@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
-import scipy.linalg
 
 from riapc.errors import SettingsError
 
@@ -88,6 +87,8 @@ class Linearizer:
             big = self._big
             big[:n2, :n2] = Ac * h
             big[:n2, n2:] = Bc * h
+            import scipy.linalg  # here, not at the top: ~0.3 s of imports that a process stepping the native core never needs
+
             E = scipy.linalg.expm(big)
             A[:] = E[:n2, :n2]
             B[:] = E[:n2, n2:]

@@ -21,7 +21,7 @@ last, up to a fixed cap (:mod:`riapc.control.gains`): after the first step of a 
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
+
 from riapc.errors import RiccatiError
 
 __all__ = ["RiccatiError", "solve_dare", "lq_gain", "lyapunov_doubling", "newton_step", "dare_residual"]
@@ -41,6 +41,8 @@ def solve_dare(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np
     -------
     P : (nx, nx) ndarray
     """
+    import scipy.linalg  # here, not at the top: ~0.3 s of imports that a process stepping the native core never needs
+
     try:
         P = scipy.linalg.solve_discrete_are(A, B, Q, R)
     except (np.linalg.LinAlgError, ValueError) as exc:

@@ -16,7 +16,7 @@ import numpy as np
 
 from riapc.fmi.calls import FmuInstance
 
-__all__ = ["RealBuffer", "BooleanBuffer"]
+__all__ = ["RealBuffer", "BooleanBuffer", "StepRecord"]
 
 
 class RealBuffer:
@@ -65,3 +65,33 @@ class BooleanBuffer:
     @property
     def value(self) -> bool:
         return bool(self.val[0])
+
+
+class StepRecord:
+    """What :meth:`riapc.fmi.master.CoSimulation.advance` records per step: the plant's and the controller's
+    output buffers whole (one numpy row each), their two Booleans and the controller's step time.
+
+    ``p`` (steps + 1, plant outputs): row k the plant's outputs at t_k (row k + 1 what it gave after step k:
+    the state at t_{k + 1}, tau_applied of [t_k, t_k + h]); ``c`` (steps, controller outputs): the
+    controller's after its step k; ``feasible``, ``saturated``, ``compute`` one item per step.
+    """
+
+    def __init__(self, steps: int, plant: RealBuffer, controller: RealBuffer) -> None:
+        self.p = np.empty((steps + 1, plant.arr.size))
+        self.c = np.empty((steps, controller.arr.size))
+        self.feasible: list[int] = []
+        self.saturated: list[int] = []
+        self.compute: list[float] = []
+
+    def fill(self, tr: Any, rows: int, columns: dict[str, slice]) -> None:
+        """Write the first ``rows`` complete rows into the trace ``tr``; ``columns``: trace field -> its
+        slice of its FMU's buffer (``q``, ``qd``, ``ee_pos``, ``tau_applied`` the plant's, the rest the controller's)."""
+        for f in ("q", "qd", "ee_pos"):  # the true state at t_k
+            getattr(tr, f)[:rows] = self.p[:rows, columns[f]]
+        tr.tau_applied[:rows] = self.p[1:rows + 1, columns["tau_applied"]]
+        tr.tau[:rows] = self.c[:rows, columns["tau"]]
+        tr.alpha[:rows] = self.c[:rows, columns["alpha"]][:, 0]
+        tr.rho[:rows] = self.c[:rows, columns["rho"]][:, 0]
+        tr.feasible[:rows] = np.array(self.feasible[:rows], dtype=bool)
+        tr.saturated[:rows] = np.array(self.saturated[:rows], dtype=bool)
+        tr.compute_s[:rows] = self.compute[:rows]

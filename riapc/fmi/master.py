@@ -30,7 +30,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from riapc.errors import CosimParameterError, FmuError
-from riapc.fmi.buffers import BooleanBuffer, RealBuffer
+from riapc.fmi.buffers import BooleanBuffer, RealBuffer, StepRecord
 from riapc.fmi.calls import CosimError, FmiCallError
 from riapc.fmi.calls3 import open_instance
 from riapc.fmi.interfaces import CONNECTIONS
@@ -296,14 +296,10 @@ class CoSimulation:
         c_bval, p_bval = self._c_b.val, self._p_b.val
         GET_C, SET_C, GETB_C, STEP_C = (c.HOT[k] for k in ("get_real", "set_real", "get_boolean", "do_step"))
         GET_P, SET_P, GETB_P, STEP_P = (p.HOT[k] for k in ("get_real", "set_real", "get_boolean", "do_step"))
-        # Each step records the two output buffers whole (one row each) and the two Booleans; the trace's
-        # columns are cut from them afterwards (_record).  Row k + 1 of the plant's rows is what it gave
-        # after step k: the state at t_{k + 1} and tau_applied of [t_k, t_k + h].
-        p_rows = np.empty((steps + 1, P.arr.size))
-        c_rows = np.empty((steps, C.arr.size))
-        feasible: list[int] = []
-        saturated: list[int] = []
-        compute: list[float] = []
+        # each step records the two output buffers whole and the two Booleans; the columns are cut afterwards
+        rows = StepRecord(steps, P, C)
+        p_rows, c_rows, feasible, saturated, compute = rows.p, rows.c, rows.feasible, rows.saturated, rows.compute
+        columns = {f: (P if el == "plant" else C).slices[b] for f, (el, b) in TRACE_SOURCES.items() if f not in _BOOLEAN_FIELDS}
         qa, qb = P.slices["q"].start, P.slices["q"].stop  # what the sensors read: the divergence check
         da, db = P.slices["qd"].start, P.slices["qd"].stop
         p_val = P.val
@@ -343,8 +339,7 @@ class CoSimulation:
                     for view, series in ref_views:
                         view[:] = series[i]
                     chk_c(SET_C, ref_set())
-                status = c_set()  # q, qd from the plant
-                if status > 1:
+                if (status := c_set()) > 1:  # q, qd from the plant
                     chk_c(SET_C, status)
                 if jacobi:  # the plant gets the controller's output of the previous step
                     chk_p(SET_P, p_set())
@@ -353,26 +348,20 @@ class CoSimulation:
                 compute.append(perf() - tic)
                 if status > 1:
                     chk_c(STEP_C, status)
-                status = c_get()
-                if status > 1:
+                if (status := c_get()) > 1:
                     chk_c(GET_C, status)
-                status = c_getb()
-                if status > 1:
+                if (status := c_getb()) > 1:
                     chk_c(GETB_C, status)
                 c_rows[k] = C.arr
                 feasible.append(c_bval[0])
                 if not jacobi:
-                    status = p_set()  # tau from the controller
-                    if status > 1:
+                    if (status := p_set()) > 1:  # tau from the controller
                         chk_p(SET_P, status)
-                status = p_step(t, h)
-                if status > 1:
+                if (status := p_step(t, h)) > 1:
                     chk_p(STEP_P, status)
-                status = p_get()
-                if status > 1:
+                if (status := p_get()) > 1:
                     chk_p(GET_P, status)
-                status = p_getb()
-                if status > 1:
+                if (status := p_getb()) > 1:
                     chk_p(GETB_P, status)
                 p_rows[k + 1] = P.arr
                 saturated.append(p_bval[0])
@@ -381,7 +370,7 @@ class CoSimulation:
                 if not (all(map(isfinite, mq)) and all(map(isfinite, mqd)) and max(mq) < q_abs_max and -q_abs_max < min(mq)):
                     self._k = k0 + k + 1
                     self.t = t0 + h * self._k
-                    self._record(tr, k + 1, p_rows, c_rows, feasible, saturated, compute)
+                    rows.fill(tr, k + 1, columns)
                     out = tr.truncated(k + 1)
                     out.meta.update(self._meta(time.perf_counter() - wall))
                     raise DivergenceError(f"co-simulation diverged at t = {t + h:.3f} s (|q| > {q_abs_max} rad or non-finite)", out)
@@ -392,7 +381,7 @@ class CoSimulation:
         except FmiCallError as exc:
             self._k = k0 + k
             self.t = t0 + h * self._k
-            self._record(tr, k, p_rows, c_rows, feasible, saturated, compute)
+            rows.fill(tr, k, columns)
             out = tr.truncated(k)
             out.meta.update(self._meta(time.perf_counter() - wall))
             exc.trace = out
@@ -403,28 +392,9 @@ class CoSimulation:
                 bar.close()
         self._k = k0 + steps
         self.t = t0 + h * self._k
-        self._record(tr, steps, p_rows, c_rows, feasible, saturated, compute)
+        rows.fill(tr, steps, columns)
         tr.meta.update(self._meta(time.perf_counter() - wall))
         return tr
-
-    def _record(self, tr: Trace, rows: int, p_rows: np.ndarray, c_rows: np.ndarray, feasible: list[int],
-                saturated: list[int], compute: list[float]) -> None:
-        """Cut the first ``rows`` complete rows of the trace out of :meth:`advance`'s recorded buffers.
-
-        ``p_rows`` (steps + 1, plant outputs): row k the plant's outputs at t_k (row k + 1 after its step k);
-        ``c_rows`` (steps, controller outputs): the controller's after its step k; the lists one item per step.
-        """
-        P, C = self._p_out, self._c_out
-        fields = {f: (P if el == "plant" else C).slices[b] for f, (el, b) in TRACE_SOURCES.items() if f not in _BOOLEAN_FIELDS}
-        for f in ("q", "qd", "ee_pos"):  # the true state at t_k
-            getattr(tr, f)[:rows] = p_rows[:rows, fields[f]]
-        tr.tau_applied[:rows] = p_rows[1:rows + 1, fields["tau_applied"]]
-        tr.tau[:rows] = c_rows[:rows, fields["tau"]]
-        tr.alpha[:rows] = c_rows[:rows, fields["alpha"]][:, 0]
-        tr.rho[:rows] = c_rows[:rows, fields["rho"]][:, 0]
-        tr.feasible[:rows] = np.array(feasible[:rows], dtype=bool)
-        tr.saturated[:rows] = np.array(saturated[:rows], dtype=bool)
-        tr.compute_s[:rows] = compute[:rows]
 
     def _meta(self, wall: float) -> dict[str, Any]:
         return {"engine": "fmpy", "order": self.order, "wall_s": wall, "controller_fmu": str(self.controller.path), "plant_fmu": str(self.plant.path)}
