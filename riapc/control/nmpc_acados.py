@@ -104,8 +104,12 @@ class NmpcAcadosController(ControllerBase):
         self._io = acados_build.SolverIO(self._solver)
         self._Y = np.empty((N + 1, 3 * n))  # yref per node [q_r; v_r; tau_N]
         self._Xg, self._Ug = np.empty((N + 1, 2 * n)), np.empty((N, n))  # the initial guess
-        self._slack = np.empty(n)
-        self._dq_soft = self._dq_max.copy()  # the soft rows are q's n rows at every node that has them
+        # the soft rows are q's n rows at every node that has them (1..N)
+        self._soft_nodes = [int(j) for j in np.flatnonzero(self._io.n_soft)]
+        if any(self._io.n_soft[j] != n for j in self._soft_nodes):
+            raise RuntimeError(f"nmpc_acados: soft bounds per node {self._io.n_soft.tolist()}, expected {n} or 0")
+        self._S = np.zeros((N + 1, 2, n))
+        self._Ye = np.empty(2 * n)
         self.last_status = 0
         self.last_solver_s = 0.0
         self.reset()
@@ -142,7 +146,11 @@ class NmpcAcadosController(ControllerBase):
         Y[:, :n], Y[:, n:2 * n], Y[:, 2 * n:] = qr, vr, tr
         lo, hi = np.ascontiguousarray(qr - self._dq_max), np.ascontiguousarray(qr + self._dq_max)
         for j in range(N + 1):
-            io.set_yref(j, Y[j] if j < N else Y[j, :2 * n].copy())
+            if j < N:
+                io.set_yref(j, Y[j])
+            else:
+                self._Ye[:] = Y[N, :2 * n]
+                io.set_yref(N, self._Ye)
             if j:
                 io.set_bound(j, "lbx", lo[j])
                 io.set_bound(j, "ubx", hi[j])
@@ -166,13 +174,12 @@ class NmpcAcadosController(ControllerBase):
             io.get_out(j, "x", Xs[j])
             io.get_out(j, "u", Us[j])
         io.get_out(N, "x", Xs[N])
-        slack = 0.0
-        for j in np.flatnonzero(io.n_soft):
-            buf = self._slack[: io.n_soft[j]]
-            for side in ("sl", "su"):
-                sj = io.get_out(int(j), side, buf)
-                sj = np.where(sj > SLACK_TOL, sj, 0.0)
-                slack = max(slack, float(np.max(sj / self._dq_soft[: buf.size])))
+        S = self._S  # (N+1, 2, n) the slacks [s_lower; s_upper] of the nodes that have them
+        for j in self._soft_nodes:
+            io.get_out(j, "sl", S[j, 0])
+            io.get_out(j, "su", S[j, 1])
+        big = S[self._soft_nodes]
+        slack = float(np.max(np.where(big > SLACK_TOL, big, 0.0) / self._dq_max)) if big.size else 0.0
         feasible = status == 0
         u0 = Us[0]
         if np.all(np.isfinite(u0)):
