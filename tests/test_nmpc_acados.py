@@ -203,3 +203,14 @@ def test_the_generated_solver_is_cached_and_reused(cache_dir, tmp_path) -> None:
     assert out[-3:] == ["False", "0", folder]
     c3 = make_controller("nmpc_acados", model, None, s.replace(horizon=4))  # another key
     assert c3.build_info["generated"] and c3.build_info["folder"] != folder
+
+
+def test_with_the_cache_off_a_build_generates_into_a_temporary_folder(monkeypatch) -> None:
+    _need("acados")
+    _need("casadi")
+    monkeypatch.setenv("RIAPC_NO_CACHE", "1")
+    c = make_controller("nmpc_acados", _two_link(), None, ControllerSettings.generic(2, tau_max=20.0, horizon=3))
+    info = c.build_info
+    assert info["generated"] and info["temporary"]
+    assert not __import__("os").path.exists(info["folder"])  # removed once loaded; the solver still runs
+    assert c._io.solve() in (0, 2, 3, 4)  # the library is mapped: a call returns a status, never a crash

@@ -22,7 +22,8 @@ versions, the template's files, the source of :mod:`riapc.control.casadi_dynamic
 :data:`TEMPLATE_VERSION` (the OCP below).  It is built in a temporary folder beside
 the entry and renamed into place (atomic; a builder that loses the race uses the winner's
 folder), so a second build in this or another process (a Dask worker) only loads the library.
-With the cache off (``RIAPC_NO_CACHE``) each build generates into a temporary folder.
+With the cache off (``RIAPC_NO_CACHE``) each build generates into a temporary folder, removed
+once the library is loaded.
 """
 
 from __future__ import annotations
@@ -215,7 +216,7 @@ def _quiet() -> Iterator[None]:
     devnull = os.open(os.devnull, os.O_WRONLY)
     try:
         os.dup2(devnull, 1)
-        with contextlib.redirect_stdout(open(os.devnull, "w")):
+        with open(os.devnull, "w") as sink, contextlib.redirect_stdout(sink):
             yield
     finally:
         sys.stdout.flush()
@@ -310,6 +311,8 @@ def solver(spec: OcpSpec) -> tuple[Any, dict[str, Any]]:
                                                     build=False, verbose=False)
         finally:
             os.chdir(cwd)
+            if tmp_root is not None:  # loaded: the mapped library outlives its file (POSIX)
+                shutil.rmtree(tmp_root, ignore_errors=True)
     return s, {"key": key, "folder": str(folder), "generated": generated, "versions": dict(env["versions"]),
                "temporary": tmp_root is not None}
 
