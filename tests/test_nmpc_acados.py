@@ -214,3 +214,16 @@ def test_with_the_cache_off_a_build_generates_into_a_temporary_folder(monkeypatc
     assert info["generated"] and info["temporary"]
     assert not __import__("os").path.exists(info["folder"])  # removed once loaded; the solver still runs
     assert c._io.solve() in (0, 2, 3, 4)  # the library is mapped: a call returns a status, never a crash
+
+
+def test_two_processes_building_at_once_generate_once(cache_dir) -> None:
+    """Two builders of one key started together: the per-key lock lets one generate, the other loads."""
+    _need("acados")
+    _need("casadi")
+    code = ("import sys; sys.path.insert(0, %r); from test_nmpc_acados import _two_link; "
+            "from riapc.control.controllers import make_controller; from riapc.control.settings import ControllerSettings; "
+            "c = make_controller('nmpc_acados', _two_link(), None, ControllerSettings.generic(2, tau_max=20.0, horizon=2)); "
+            "print(c.build_info['generated'])") % str(__import__("pathlib").Path(__file__).parent)
+    procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True) for _ in range(2)]
+    outs = sorted(p.communicate()[0].split()[-1] for p in procs)
+    assert [p.returncode for p in procs] == [0, 0] and outs == ["False", "True"]

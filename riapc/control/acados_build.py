@@ -19,9 +19,10 @@ start-up does not reach ``dlopen``; a loaded library satisfies the generated sol
 (:func:`solver_key`): the model's numbers (``pinocchio.Model.saveToString``), the OCP's
 settings (horizon, sample time, weights, torque bound, slack weights), the acados and CasADi
 versions, the template's files, the source of :mod:`riapc.control.casadi_dynamics` and
-:data:`TEMPLATE_VERSION` (the OCP below).  It is built in a temporary folder beside
-the entry and renamed into place (atomic; a builder that loses the race uses the winner's
-folder), so a second build in this or another process (a Dask worker) only loads the library.
+:data:`TEMPLATE_VERSION` (the OCP below).  It is built in a temporary folder beside the entry
+and renamed into place (atomic; a builder that loses the race uses the winner's folder), under an
+exclusive ``flock`` per key (other processes wait, then load it), so a second build in this or
+another process (a Dask worker) only loads the library.
 With the cache off (``RIAPC_NO_CACHE``) each build generates into a temporary folder, removed
 once the library is loaded.
 """
@@ -225,6 +226,33 @@ def _quiet() -> Iterator[None]:
         os.close(devnull)
 
 
+@contextlib.contextmanager
+def _key_lock(folder: Path | None) -> Iterator[None]:
+    """Across processes (Dask workers), one generation per key: an exclusive ``flock`` on
+    ``.<key>.lock`` beside the entry while it is checked and, if need be, built; the others wait
+    and then find it.  Without ``fcntl`` (Windows) or a writable folder, no lock: the atomic rename
+    alone keeps the entry whole (two builders may then both compile)."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        fcntl = None
+    if folder is None or fcntl is None:
+        yield
+        return
+    try:
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        f = open(folder.parent / f".{folder.name}.lock", "a+b")
+    except OSError:
+        yield
+        return
+    with f:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+
+
 def _stamp_ok(folder: Path, key: str, name: str) -> bool:
     try:
         stamp = json.loads((folder / _STAMP).read_text())
@@ -280,7 +308,7 @@ def solver(spec: OcpSpec) -> tuple[Any, dict[str, Any]]:
     folder = cache.entry_dir(KIND, key)
     generated = False
     tmp_root = None
-    with _LOCK:
+    with _LOCK, _key_lock(folder):
         if folder is None:  # the cache is off: a temporary folder for this solver only
             tmp_root = Path(tempfile.mkdtemp(prefix="riapc-acados-"))
             folder = tmp_root / key
