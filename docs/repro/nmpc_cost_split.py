@@ -48,7 +48,11 @@ class _Recorder:
 
 def _run(name: str, t0: float, t1: float, horizon: int) -> tuple[np.ndarray, int]:
     model, ref = robots.puma560(), trajectory.default_reference()
+    tic = time.perf_counter()
     c = _Recorder(make_controller(name, model, ref, ControllerSettings(horizon=horizon)))
+    build = getattr(c._c, "build_info", {})
+    print(f"{name}: built in {time.perf_counter() - tic:.1f} s wall"
+          + (f" (solver {'generated and compiled' if build['generated'] else 'loaded from the cache'})" if build else ""))
     offset = (pl.Disturbance(4.8, "sensor_offset", np.array([0, 0.2, 0.2, 0, 0, 0.0]), 0.5),)
     k = ref.index(t0)
     p = pl.Plant(model, pl.PlantSettings(tau_max=robots.PUMA560_TAU_MAX, disturbances=offset), ref.q[k], ref.qd[k])
