@@ -15,7 +15,6 @@ SHA-256 and is built again.  Pairs past the :data:`KEEP` newest, unused for a da
 from __future__ import annotations
 
 import hashlib
-import importlib.metadata
 import json
 import os
 import shutil
@@ -62,6 +61,8 @@ def inputs_key(package: Path, scripts: Path, compiled: list[Path], settings: tup
     the ``compiled`` files the FMUs load; ``settings``: the build's own choices.  None when the cache is off."""
     if not cache.enabled():
         return None
+    import importlib.metadata  # here: ~0.1 s of imports that a process stepping FMUs never needs
+
     try:
         pythonfmu = importlib.metadata.version("pythonfmu")
     except importlib.metadata.PackageNotFoundError:

@@ -18,7 +18,7 @@ import numpy as np
 from riapc.control.settings import ControllerSettings
 from riapc.errors import FmuScenarioError, RiapcError, RunnerError
 from riapc.experiments import fmu_reuse, scenario as scen
-from riapc.fmi import description, fmubuild, interfaces, native_build, parameters
+from riapc.fmi import description, interfaces, parameters
 from riapc.installed import compiled_path
 from riapc.model import robots, trajectory
 
@@ -102,6 +102,8 @@ def fmu_parameters(
 
 def _fmu_sources() -> list[Path]:
     """What the FMUs run: the ``fmu_src`` scripts and the bundled layers below the experiments."""
+    from riapc.fmi import fmubuild
+
     pkg = Path(__file__).resolve().parents[1]  # riapc/
     below = [pkg / "__init__.py", pkg / "errors.py"]
     for layer in FMU_LAYERS:
@@ -141,6 +143,9 @@ def ensure_fmus(out: str | Path, dist: str | Path = "dist", kind: str = "python"
     -------
     controller_fmu, plant_fmu : Path
     """
+    # the builders are imported here: a worker process of riapc run, which only steps FMUs, never needs them
+    from riapc.fmi import fmubuild, native_build
+
     if kind not in FMU_KINDS:
         raise RunnerError(f"--fmu: expected one of {FMU_KINDS}, got {kind!r}")
     if fmi_version not in native_build.FMI_VERSIONS or (fmi_version == 3 and kind != "native"):
@@ -169,6 +174,8 @@ def ensure_fmus(out: str | Path, dist: str | Path = "dist", kind: str = "python"
 
 def _package_native(folder: Path, fmi_version: int) -> tuple[Path, Path]:
     """Package the native pair into ``folder`` itself (:func:`riapc.fmi.native_build.build`, both tables)."""
+    from riapc.fmi import native_build
+
     return (native_build.build(interfaces.CONTROLLER, folder, fmi_version=fmi_version),
             native_build.build(interfaces.PLANT, folder, fmi_version=fmi_version))
 
@@ -179,6 +186,8 @@ def _build(folder: Path) -> tuple[Path, Path]:
     Each build reads the built-in reference (the FMUs' start values): :func:`ensure_fmus` is called
     after the scenarios are loaded, so that both read it from the user cache instead of computing it.
     """
+    from riapc.fmi import fmubuild
+
     src = fmubuild.fmu_src_dir()
     with concurrent.futures.ThreadPoolExecutor(2, thread_name_prefix="riapc-fmubuild") as pool:
         c, p = (pool.submit(fmubuild.build, src / script, folder) for script in ("riapc_controller.py", "puma560_plant.py"))
@@ -197,6 +206,6 @@ def fmu_kind(fmu: str | Path) -> str | None:
         tool = description.parse(description.read_xml(fmu)).get("generationTool", "")
     except RiapcError:
         return None
-    if tool == native_build.__name__:  # "riapc.fmi.native_build" (its generationTool)
+    if tool == "riapc.fmi.native_build":  # riapc.fmi.native_build's generationTool: its module name
         return "native"
     return "python" if tool.lower().startswith("pythonfmu") else None

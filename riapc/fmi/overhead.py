@@ -16,7 +16,6 @@ import numpy as np
 from riapc.control.factory import make_controller, resolve_core
 from riapc.control.settings import ControllerSettings
 from riapc.errors import CosimParameterError
-from riapc.fmi import fmubuild
 from riapc.fmi.master import CoSimulation
 from riapc.model import robots, trajectory
 from riapc.model.plant import Plant, PlantSettings
@@ -65,6 +64,8 @@ def overhead_benchmark(
         raise CosimParameterError(f"seconds: must be > 0, got {seconds!r}")
     with tempfile.TemporaryDirectory(prefix="riapc_bench_") as tmp:
         if controller_fmu is None or plant_fmu is None:
+            from riapc.fmi import fmubuild  # here: riapc.fmi.cosim re-exports this module, and a process that only steps FMUs never builds
+
             src = fmubuild.fmu_src_dir()
             plant_fmu = fmubuild.build(src / "puma560_plant.py", Path(tmp))
             controller_fmu = fmubuild.build(src / "riapc_controller.py", Path(tmp))
