@@ -52,6 +52,54 @@ def test_no_leak_report_when_controllers_outlive_the_interpreter() -> None:
     assert "leaked" not in proc.stderr, proc.stderr
 
 
+# The same for native plants (riapc._native.Plant, issue 22): before their exit-time release, a pytest
+# run printed "leaked instance riapc._native.Plant" after the session.
+_PLANTS_LEFT_ALIVE = """
+import ctypes
+import numpy as np
+from riapc.model import robots
+from riapc.model.native_plant import NativePlant
+from riapc.model.plant import PlantSettings
+
+puma, q0 = robots.puma560(), np.array([0.0, 0.8, -0.8, 0.0, 0.5, 0.0])
+settings = PlantSettings(tau_max=robots.PUMA560_TAU_MAX, friction=True)
+kept = NativePlant(puma, settings, q0, np.zeros(6))
+kept.step(np.full(6, 5.0), 0.001)
+
+class Holder:
+    pass
+
+cycle = Holder()
+cycle.me, cycle.p = cycle, NativePlant(puma, settings, q0, np.zeros(6))
+del cycle
+held = NativePlant(puma, settings, q0, np.zeros(6))
+ctypes.pythonapi.Py_IncRef(ctypes.py_object(held))  # never released, as by a host that never frees
+del held
+print("plants alive at exit")
+"""
+
+
+def test_no_leak_report_when_native_plants_outlive_the_interpreter() -> None:
+    """nanobind reports every riapc._native.Plant alive after finalisation; riapc releases them at exit."""
+    proc = subprocess.run([sys.executable, "-c", _PLANTS_LEFT_ALIVE], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "plants alive at exit"
+    assert "leaked" not in proc.stderr, proc.stderr
+
+
+def test_a_released_native_plant_refuses_to_step() -> None:
+    """release() destroys the C++ plant at once (what the exit handler does); the plant is unusable after."""
+    from riapc.model import robots
+    from riapc.model.native_plant import _LIVE, NativePlant
+    from riapc.model.plant import PlantSettings
+
+    plant = NativePlant(robots.puma560(), PlantSettings(tau_max=robots.PUMA560_TAU_MAX), np.zeros(6), np.zeros(6))
+    assert plant in _LIVE
+    plant.release()
+    with pytest.raises(AttributeError):
+        plant.step(np.zeros(6), 0.001)
+
+
 def _libpython() -> Path | None:
     """The shared libpython of this interpreter, or None (a static build has none to preload)."""
     libdir, name = sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("LDLIBRARY")

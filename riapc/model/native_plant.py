@@ -15,6 +15,8 @@ Differences from :class:`~riapc.model.plant.Plant`: :attr:`NativePlant.state` is
 
 from __future__ import annotations
 
+import atexit
+import weakref
 from typing import Iterable
 
 import numpy as np
@@ -87,6 +89,11 @@ class NativePlant:
         self.n = ref.n
         self._u = np.zeros(self.n)
         self._events = len(ev)
+        _LIVE.add(self)
+
+    def release(self) -> None:
+        """Destroy the C++ plant now (done for every live plant at interpreter exit); unusable after."""
+        self._core = None
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
@@ -184,3 +191,21 @@ class NativePlant:
             self.step(tau, h)
             out.append(np.concatenate([self.q, self.v]))
         return np.array(out)
+
+
+#: Every live NativePlant, so that their C++ plants are released at interpreter exit (as
+#: riapc.control.native does for its controllers).
+_LIVE: "weakref.WeakSet[NativePlant]" = weakref.WeakSet()
+
+
+@atexit.register
+def _release_cores() -> None:
+    """Destroy the C++ plant of every NativePlant still alive at interpreter exit.
+
+    A plant held by a pythonfmu slave its host never freed, a module global or an uncollected cycle
+    would otherwise still exist when nanobind checks for leaks after finalisation, and be reported
+    ("leaked instance riapc._native.Plant").  ``atexit`` runs first in finalisation, with everything
+    still alive; a plant used after this raises.
+    """
+    for plant in list(_LIVE):
+        plant.release()
