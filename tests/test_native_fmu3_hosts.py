@@ -79,6 +79,41 @@ def test_c_host_closed_loop_without_python_equals_the_fmi2_master(fmus, native: 
     assert bad.returncode == 2 and "fmi3ExitInitializationMode: parameter horizon = 0" in bad.stderr, bad.stderr
 
 
+def _report(stdout: str) -> dict[str, float]:
+    """The two report lines of a C host as numbers (the word after each key; 'libpython' dropped)."""
+    words = stdout.split()
+    return {k: float(v) for k, v in zip(words[::2], words[1::2]) if k != "libpython"}
+
+
+@pytest.mark.parametrize("host", ["fmi2_host", "fmi3_host"])
+def test_c_hosts_report_per_step_times_and_write_no_csv_for_dash(host, fmus, native: tuple[Path, Path], tmp_path: Path) -> None:
+    """Both C hosts print the same second line (init_s, loop_s, each FMU's per-step median/p99/max inside
+    its DoStep: consistent, no timing asserted), and OUT_CSV "-" writes nothing (the loop's rows live in
+    memory until after the loop in any case)."""
+    cp, pp = span_params("nominal", "riapc", 4.7)
+    if host == "fmi3_host":
+        dirs = [str(fmus[0].dir), str(fmus[1].dir)]
+    else:
+        dirs = []
+        for fmu, name in zip(native, ("c", "p")):
+            zipfile.ZipFile(fmu).extractall(tmp_path / name)
+            dirs.append(str(tmp_path / name))
+    exe = c_host(host, tmp_path)
+    run = tmp_path / "run"
+    run.mkdir()
+    proc = subprocess.run(["env", "-i", str(exe), *dirs, "4.7", "4.8", "0.001", "-", *host_args(cp, pp)], cwd=run,
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    lines = proc.stdout.splitlines()
+    assert len(lines) == 2 and lines[0].startswith("steps 100 ") and lines[1].startswith("init_s "), proc.stdout
+    v = _report(proc.stdout)
+    assert 0 < v["init_s"] < v["wall_s"] and v["loop_s"] > 0
+    assert v["loop_s"] == pytest.approx(v["wall_s"] - v["init_s"], abs=2e-6)  # both printed with 6 decimals: 1e-6 each
+    for fmu in ("controller", "plant"):
+        assert 0 < v[f"{fmu}_median_us"] <= v[f"{fmu}_p99_us"] <= v[f"{fmu}_max_us"]
+    assert list(run.iterdir()) == []  # "-": no file written
+
+
 def test_wine_fmi3_closed_loop_matches_linux(win64_bins: Path, tmp_path: Path) -> None:
     """The FMI 3.0 FMUs with x86_64-linux and x86_64-windows binaries: fmi3_host built for Windows runs the DLLs
     under Wine (a resource path Z:\\...\\resources\\ in a folder whose name has a space, '%', '#' and '&'),

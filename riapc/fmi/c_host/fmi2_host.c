@@ -13,7 +13,8 @@
  *   fmi2_host CONTROLLER_DIR PLANT_DIR T_START T_STOP H OUT_CSV [c:NAME=VALUE | p:NAME=VALUE ...]
  *
  * OUT_CSV gets one row per step: t, then the plant's q_true[1..n] at t (before the step), then the
- * controller's tau[1..n].  The loop is run twice, with fmi2Reset in between, and the two runs
+ * controller's tau[1..n]; "-" writes none.  The rows are recorded into memory inside the loop and written
+ * after both runs: no I/O in the timed loop.  The loop is run twice, with fmi2Reset in between, and the two runs
  * must agree to the bit (exit code 3 otherwise).  stdout: one line
  *   "steps N wall_s W sim_s S wall_per_sim X controller_us C plant_us P libpython no|yes"
  * (first run: wall time of the loop, mean time inside each FMU's fmi2DoStep per step), then a second line

@@ -11,9 +11,10 @@
  *
  *   fmi3_host CONTROLLER_DIR PLANT_DIR T_START T_STOP H OUT_CSV [c:NAME=VALUE | p:NAME=VALUE ...]
  *
- * OUT_CSV, stdout ("steps N wall_s W ... libpython no|yes") and the exit codes are fmi2_host.c's: one row
- * per step (t, the plant's q_true at t, the controller's tau), the loop run twice with fmi3Reset in
- * between and compared to the bit;
+ * OUT_CSV (or "-": none written), stdout's two lines ("steps N wall_s W ... libpython no|yes", then
+ * "init_s I loop_s L loop_per_sim X controller_median_us .. plant_max_us ..") and the exit codes are
+ * fmi2_host.c's: one row per step (t, the plant's q_true at t, the controller's tau), recorded into
+ * memory in the loop and written after it; the loop run twice with fmi3Reset in between and compared to the bit;
  * every fmi3DoStep must return lastSuccessfulTime = t + h and no event, termination or early return.
  * Exit codes: 0 ok, 1 usage or setup error, 2 an FMI call failed, 3 reset not reproducible.
  * What does not depend on the FMI version is host_common.c: cc ... fmi3_host.c host_common.c -ldl -lm.
@@ -248,6 +249,8 @@ typedef struct {
 } Wiring;
 
 static double ctrl_s, plant_s; /* time inside the controller's / plant's fmi3DoStep, first run */
+static double init_s;         /* fmi3EnterInitializationMode to the end of both fmi3ExitInitializationMode, first run */
+static double *ctrl_t, *plant_t; /* per-step times inside each fmi3DoStep, first run (NULL: not kept) */
 
 static int step(Fmu* f, double t, double h, const char* what) {
   fmi3Boolean event = fmi3True, terminate = fmi3True, early = fmi3True;
@@ -264,6 +267,7 @@ static int step(Fmu* f, double t, double h, const char* what) {
 /* One closed-loop run from t0 for `steps` steps; rows into out ((1 + 2n) per step). */
 static int run(Fmu* c, Fmu* p, const Wiring* w, double t0, double h, long steps, int argc, char** argv, double* out) {
   const size_t n = w->n;
+  const double t_init = host_now();
   CHECK(c->enter_init(c->c, fmi3False, 0.0, t0, fmi3False, 0.0), "controller fmi3EnterInitializationMode");
   CHECK(p->enter_init(p->c, fmi3False, 0.0, t0, fmi3False, 0.0), "plant fmi3EnterInitializationMode");
   for (int i = 7; i < argc; ++i) {
@@ -272,6 +276,7 @@ static int run(Fmu* c, Fmu* p, const Wiring* w, double t0, double h, long steps,
   }
   CHECK(c->exit_init(c->c), "controller fmi3ExitInitializationMode");
   CHECK(p->exit_init(p->c), "plant fmi3ExitInitializationMode");
+  if (ctrl_t) init_s = host_now() - t_init;
   fmi3Float64 meas[2 * MAXN], tau[MAXN], qtrue[MAXN];
   for (long k = 0; k < steps; ++k) {
     const double t = t0 + h * (double)k;
@@ -285,8 +290,13 @@ static int run(Fmu* c, Fmu* p, const Wiring* w, double t0, double h, long steps,
     CHECK(p->set_float64(p->c, &w->p_tau, 1, tau, n), "plant fmi3SetFloat64");
     double t_c = host_now();
     if (!step(p, t, h, "plant fmi3DoStep")) return 0;
+    const double t_d = host_now();
     ctrl_s += t_b - t_a;
-    plant_s += host_now() - t_c;
+    plant_s += t_d - t_c;
+    if (ctrl_t) {
+      ctrl_t[k] = t_b - t_a;
+      plant_t[k] = t_d - t_c;
+    }
     double* row = out + k * (long)(1 + 2 * n);
     row[0] = t;
     memcpy(row + 1, qtrue, sizeof(double) * n);
@@ -327,9 +337,13 @@ int main(int argc, char** argv) {
   const size_t cols = 1 + 2 * w.n;
   double* out1 = malloc(sizeof(double) * (size_t)steps * cols);
   double* out2 = malloc(sizeof(double) * (size_t)steps * cols);
+  ctrl_t = malloc(sizeof(double) * (size_t)steps);
+  plant_t = malloc(sizeof(double) * (size_t)steps);
   const double tic = host_now();
   if (!run(&c, &p, &w, t0, h, steps, argc, argv, out1)) return 2;
   const double wall = host_now() - tic;
+  double *ctrl_first = ctrl_t, *plant_first = plant_t;
+  ctrl_t = plant_t = NULL; /* the second run (after fmi3Reset) only checks the numbers */
   const double ctrl_us = 1e6 * ctrl_s / steps, plant_us = 1e6 * plant_s / steps;
   if (c.reset(c.c) > fmi3Warning || p.reset(p.c) > fmi3Warning) { fprintf(stderr, "fmi3Reset failed\n"); return 2; }
   if (!run(&c, &p, &w, t0, h, steps, argc, argv, out2)) return 2;
@@ -343,6 +357,9 @@ int main(int argc, char** argv) {
   free(out1);
   free(out2);
   host_report(steps, wall, h, ctrl_us, plant_us, py);
+  host_report_steps(steps, h, init_s, wall - init_s, ctrl_first, plant_first);
+  free(ctrl_first);
+  free(plant_first);
   if (!same) { fprintf(stderr, "the run after fmi3Reset differs from the first\n"); return 3; }
   return 0;
 }

@@ -98,6 +98,7 @@ int host_args(int argc, char** argv, double* t0, double* h, long* steps) {
 }
 
 int host_write_csv(const char* path, const double* rows, long steps, size_t cols) {
+  if (strcmp(path, "-") == 0) return 1;
   FILE* csv = fopen(path, "w");
   if (!csv) { fprintf(stderr, "cannot write %s\n", path); return 0; }
   for (long k = 0; k < steps; ++k) {

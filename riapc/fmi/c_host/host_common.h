@@ -41,7 +41,7 @@ int host_item_value(const char* xml, const char* tag, const char* type, const ch
 /* argv: CONTROLLER_DIR PLANT_DIR T_START T_STOP H OUT_CSV [c:NAME=VALUE | p:NAME=VALUE ...]; 1 with a message
  * when they are not (usage, a parameter without c:/p:, h <= 0 or no step), else 0 and t0, h, steps. */
 int host_args(int argc, char** argv, double* t0, double* h, long* steps);
-/* steps rows of cols values (%.17g, comma-separated) into path; 0 when it cannot be written. */
+/* steps rows of cols values (%.17g, comma-separated) into path (path "-": nothing written); 0 when it cannot be written. */
 int host_write_csv(const char* path, const double* rows, long steps, size_t cols);
 /* 1 when a libpython (Windows: any module named *python*) is mapped into this process. */
 int host_libpython_mapped(void);
@@ -51,7 +51,7 @@ double host_now(void);
 void host_report(long steps, double wall, double h, double ctrl_us, double plant_us, int libpython);
 /* A second stdout line, per-step times of the first run (sorts the arrays in place):
  * "init_s I loop_s L loop_per_sim X controller_median_us .. controller_p99_us .. controller_max_us ..
- *  plant_median_us .. plant_p99_us .. plant_max_us ..": I = setup to the end of fmi2ExitInitializationMode
+ *  plant_median_us .. plant_p99_us .. plant_max_us ..": I = setup to the end of fmi2/fmi3ExitInitializationMode
  * (both FMUs), L = the stepping loop alone. */
 void host_report_steps(long steps, double h, double init_s, double loop_s, double* ctrl, double* plant);
 
