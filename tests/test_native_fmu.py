@@ -316,3 +316,48 @@ def test_plant_equals_the_python_plant_bit_for_bit(native: tuple[Path, Path], ki
             assert p.get("saturated") == plant.saturated
             saturated += plant.saturated
     assert 0 < saturated < 200
+
+
+def test_plant_ee_pos_computed_when_read_equals_the_eager_one(native: tuple[Path, Path]) -> None:
+    """The native plant computes ee_pos (forward kinematics) when a host reads it, not at every step: read
+    after any number of unread steps, after a refused step, after fmi2Reset, or restored from a state taken
+    without reading it, ee_pos is the Python plant's at that state to the bit; and a state serialises to
+    the same bytes whether ee_pos was read before or not."""
+    from riapc.fmi.calls import FmuInstance, StepDiscarded
+    from riapc.model import robots
+    from riapc.model.plant import Plant, PlantSettings
+
+    model, n = robots.shared("puma560"), 6
+    q0 = np.deg2rad([-20.0, 80.0, -45.0, 0.0, 50.0, 0.0])
+    params = {"q_start": q0.tolist(), "qd_start": [0.0] * n, "tau_max": robots.PUMA560_TAU_MAX.tolist()}
+    settings = PlantSettings(tau_max=robots.PUMA560_TAU_MAX)
+    plant = Plant(model, settings, q0, np.zeros(n))
+    tau = lambda k: 20.0 * np.sin(np.arange(n) + 0.1 * k)  # noqa: E731
+    with FmuInstance(native[1], "plant", logging_on=False) as p:
+        p.initialize(0.0, params)
+        assert np.array_equal(p.get("ee_pos"), plant.ee_pos)  # after fmi2ExitInitializationMode
+        for k in range(60):
+            p.set("tau", tau(k))
+            p.do_step(k * 0.001, 0.001)
+            plant.step(tau(k), 0.001)
+            if k % 7 == 3:  # read only now and then: between reads, steps compute nothing for ee_pos
+                assert np.array_equal(p.get("ee_pos"), plant.ee_pos), k
+            if k == 20:
+                blob, at = p.get_state(), (plant.ee_pos, plant.get_state())  # ee_pos not read since step 17
+        last = plant.ee_pos
+        p.set("tau", np.full(n, np.nan))
+        with pytest.raises(StepDiscarded):
+            p.do_step(0.06, 0.001)
+        assert np.array_equal(p.get("ee_pos"), last)  # a refused step changes nothing
+        p.set_state(blob)
+        assert np.array_equal(p.get("ee_pos"), at[0])
+        p.set("tau", tau(21))
+        p.do_step(0.021, 0.001)
+        plant.state = at[1]
+        plant.step(tau(21), 0.001)
+        unread = p.get_state()  # ee_pos not read after this step
+        assert np.array_equal(p.get("ee_pos"), plant.ee_pos)
+        assert p.get_state() == unread
+        p.reset()
+        p.initialize(0.0, params)
+        assert np.array_equal(p.get("ee_pos"), Plant(model, settings, q0, np.zeros(n)).ee_pos)

@@ -90,6 +90,13 @@ class PlantSlave final : public Slave {
       throw ResourceError("variables.txt: payload_offset and ee_pos need 3 elements");
     for (const Event& e : events_)
       if (static_cast<int>(e.size.size()) != n) throw ResourceError("variables.txt: a disturbance size has the wrong length");
+    // ee_pos (forward kinematics, ~3 % of a step) is computed when a host reads it, not at every step.
+    // A step need not check it: q is finite after every accepted step (Plant::step), and the frame's
+    // position is a sum of finite link translations rotated by matrices with entries in [-1, 1]:
+    // always finite, and it has no bound in variables.txt.
+    for (const ScalarVar* v : ee_)
+      if (v->has_high) throw ResourceError("variables.txt: ee_pos has a bound; it is computed lazily and never checked");
+    if (!ee_.empty()) set_lazy_outputs(ee_);
   }
 
  protected:
@@ -245,11 +252,13 @@ class PlantSlave final : public Slave {
       real(tau_applied_[i]) = p.state.tau_applied[static_cast<Eigen::Index>(i)];
     }
     set_boolean_value(saturated_, p.state.saturated);
-    if (!ee_.empty()) {
-      double e[3];
-      p.ee_pos(e);
+    mark_stale();  // ee_pos: refresh_lazy, when read
+  }
+
+  void refresh_lazy() override {
+    double e[3];
+    if (plant_ && !ee_.empty() && plant_->ee_pos(e))
       for (int k = 0; k < 3; ++k) real(ee_[static_cast<std::size_t>(k)]) = e[k];
-    }
   }
 
   std::shared_ptr<const PlantResources> res_;

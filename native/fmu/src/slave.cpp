@@ -110,6 +110,20 @@ Slave::Slave(std::string instance_name, const fmi2CallbackFunctions* cb, bool lo
   fill_starts();
   for (const ScalarVar& v : vars_->vars)
     if (v.type == Type::Real && v.causality == Causality::output) real_outputs_.push_back(&v);
+  // The value references as a dense table when they are small numbers (they are 0..N-1 in
+  // variables.txt); the map stays the reference for any other.
+  unsigned max_vr = 0;
+  for (const auto& kv : vars_->by_vr) max_vr = std::max(max_vr, kv.first);
+  if (!vars_->by_vr.empty() && max_vr < 65536u) {
+    vr_index_.assign(static_cast<std::size_t>(max_vr) + 1, -1);
+    for (const auto& kv : vars_->by_vr) vr_index_[kv.first] = kv.second;
+  }
+}
+
+void Slave::set_lazy_outputs(const std::vector<const ScalarVar*>& outputs) {
+  lazy_slot_.assign(v_.r.size(), 0);
+  for (const ScalarVar* v : outputs) lazy_slot_[static_cast<std::size_t>(v->slot)] = 1;
+  stale_ = false;
 }
 
 void Slave::fill_starts() {
@@ -233,6 +247,7 @@ fmi2Status Slave::terminate() {
 
 fmi2Status Slave::reset() {
   fill_starts();
+  stale_ = false;  // the start values
   mode_ = Mode::instantiated;
   start_time_ = 0.0;
   last_step_end_ = 0.0;

@@ -245,11 +245,32 @@ class Slave {
   /// A key of every parameter value (rebuild the model only when it changes).
   std::string parameter_key() const;
 
+  /// Outputs computed only when a host reads them (the plant's ee_pos: forward kinematics that no
+  /// other output needs): their values in the store are valid unless mark_stale() was called since
+  /// the last refresh_lazy().  Any read of one of them (get_real, the FMI 3.0 arrays) and every FMU
+  /// state taken (get_fmu_state) calls refresh_lazy() first, so a host sees exactly the values an
+  /// eager computation would give.  Only outputs that check_outputs can never refuse (always finite,
+  /// no bound) may be lazy: a step does not check them.
+  void set_lazy_outputs(const std::vector<const ScalarVar*>& outputs);
+  /// The model's state changed (a step, a rebuild, a restore): the lazy outputs are to be recomputed.
+  void mark_stale() { stale_ = !lazy_slot_.empty(); }
+  /// Write the lazy outputs of the model's current state into the store.
+  virtual void refresh_lazy() {}
+
   std::string instance_;  // clipped to 200 bytes for messages (the host's text)
   std::string instance_name_;  // as the host gave it: the logger's instanceName argument
 
  private:
   const ScalarVar* lookup(fmi2ValueReference vr, Type want, const char* call, fmi2Status& st) const;
+  /// The variable of `vr` (nullptr when none): vr_index_ when it covers vr, else the map.
+  const ScalarVar* by_vr(fmi2ValueReference vr) const;
+  /// refresh_lazy() when the lazy outputs are stale.
+  void refresh_if_stale() {
+    if (stale_) {
+      refresh_lazy();
+      stale_ = false;
+    }
+  }
   fmi2Status check_set(const ScalarVar* v, const char* call) const;
   void fill_starts();
   /// The state `p` if this instance handed it out (never dereferences `p` otherwise), else nullptr.
@@ -270,6 +291,9 @@ class Slave {
   std::vector<const ScalarVar*> real_outputs_;  // checked after every step (check_outputs)
   std::vector<double> saved_r_;                  // the Real and Boolean values before a step
   std::vector<char> saved_b_;
+  std::vector<int> vr_index_;   // vr -> index into vars_->vars, -1 for none (the map's content, read in O(1))
+  std::vector<char> lazy_slot_;  // per Real slot: 1 for a lazy output (set_lazy_outputs); empty: none
+  bool stale_ = false;           // the lazy outputs in v_.r are not the model's current ones
 };
 
 /// Defined by the model (controller_slave.cpp or plant_slave.cpp): a new slave for FMI `api` (2:

@@ -85,6 +85,7 @@ fmi2Status Slave::get_fmu_state(fmi2FMUstate* state) {
   s->mode = mode_;
   s->start_time = start_time_;
   s->init_error = init_error_;
+  refresh_if_stale();  // a state holds every output as a host would read it
   s->values = v_;
   // The model's part only once initialised: before, the values are the whole state (and a model
   // kept from an earlier initialisation, fmi2Reset, must not make the state differ from a new instance's).
@@ -115,7 +116,9 @@ fmi2Status Slave::set_fmu_state(fmi2FMUstate state) {
   const Mode old_mode = mode_;
   const double old_start = start_time_, old_last = last_step_end_;
   const std::string old_error = init_error_;
+  const bool old_stale = stale_;
   v_ = s->values;
+  stale_ = false;  // the state's values are complete (get_fmu_state refreshed them; a deserialized one is taken as given)
   mode_ = s->mode;
   start_time_ = s->start_time;
   init_error_ = s->init_error;
@@ -135,6 +138,7 @@ fmi2Status Slave::set_fmu_state(fmi2FMUstate state) {
     start_time_ = old_start;
     last_step_end_ = old_last;
     init_error_ = old_error;
+    stale_ = old_stale;
     return fail(fmi2Error, call + ": cannot restore the state: " + e.what() + "; nothing was changed");
   }
   return fmi2OK;

@@ -23,13 +23,21 @@ std::string a_type(Type t) { return std::string(t == Type::Integer ? "an " : "a 
 }  // namespace
 
 // ------------------------------------------------------------------ get / set
-const ScalarVar* Slave::lookup(fmi2ValueReference vr, Type want, const char* call, fmi2Status& st) const {
+const ScalarVar* Slave::by_vr(fmi2ValueReference vr) const {
+  if (!vr_index_.empty()) {
+    const int k = vr < vr_index_.size() ? vr_index_[vr] : -1;
+    return k < 0 ? nullptr : &vars_->vars[static_cast<std::size_t>(k)];
+  }
   auto it = vars_->by_vr.find(vr);
-  if (it == vars_->by_vr.end()) {
+  return it == vars_->by_vr.end() ? nullptr : &vars_->vars[static_cast<std::size_t>(it->second)];
+}
+
+const ScalarVar* Slave::lookup(fmi2ValueReference vr, Type want, const char* call, fmi2Status& st) const {
+  const ScalarVar* v = by_vr(vr);
+  if (v == nullptr) {
     st = fail(fmi2Error, std::string(call) + ": value reference " + std::to_string(vr) + " is not a variable of " + vars_->model);
     return nullptr;
   }
-  const ScalarVar* v = &vars_->vars[static_cast<std::size_t>(it->second)];
   if (v->type != want) {
     st = fail(fmi2Error, std::string(call) + ": value reference " + std::to_string(vr) + " (" + v->name + ") is " +
                              a_type(v->type) + ", not " + a_type(want));
@@ -63,7 +71,7 @@ fmi2Status Slave::check_set(const ScalarVar* v, const char* call) const {
     return fmi2OK;                                                                             \
   }
 
-RIAPC_GET(get_real, Call::GetReal, fmi2Real, Type::Real, v_.r[slot])
+RIAPC_GET(get_real, Call::GetReal, fmi2Real, Type::Real, (stale_ && lazy_slot_[slot] ? (refresh_if_stale(), v_.r[slot]) : v_.r[slot]))
 RIAPC_GET(get_integer, Call::GetInteger, fmi2Integer, Type::Integer, v_.i[slot])
 RIAPC_GET(get_boolean, Call::GetBoolean, fmi2Boolean, Type::Boolean, v_.b[slot] ? fmi2True : fmi2False)
 RIAPC_GET(get_string, Call::GetString, fmi2String, Type::String, v_.s[slot].c_str())
@@ -82,7 +90,7 @@ RIAPC_GET(get_string, Call::GetString, fmi2String, Type::String, v_.s[slot].c_st
       if ((st = check_set(v, CALL)) != fmi2OK) return st;                                      \
     }                                                                                          \
     for (size_t k = 0; k < n; ++k) {                                                           \
-      const ScalarVar* v = &vars_->vars[static_cast<std::size_t>(vars_->by_vr.at(vr[k]))];     \
+      const ScalarVar* v = by_vr(vr[k]); /* checked above */                                   \
       const auto slot = static_cast<std::size_t>(v->slot);                                     \
       STORE;                                                                                   \
     }                                                                                          \
@@ -106,7 +114,7 @@ fmi2Status Slave::set_string(const fmi2ValueReference vr[], size_t n, const fmi2
     if (value[k] == nullptr) return fail(fmi2Error, name + ": " + v->name + ": NULL string");
   }
   for (size_t k = 0; k < n; ++k) {
-    const ScalarVar* v = &vars_->vars[static_cast<std::size_t>(vars_->by_vr.at(vr[k]))];
+    const ScalarVar* v = by_vr(vr[k]);  // checked above
     v_.s[static_cast<std::size_t>(v->slot)] = value[k];
   }
   return fmi2OK;
