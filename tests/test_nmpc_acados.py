@@ -227,3 +227,21 @@ def test_two_processes_building_at_once_generate_once(cache_dir) -> None:
     procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True) for _ in range(2)]
     outs = sorted(p.communicate()[0].split()[-1] for p in procs)
     assert [p.returncode for p in procs] == [0, 0] and outs == ["False", "True"]
+
+
+def test_old_solvers_are_pruned_past_the_newest_kept(tmp_path) -> None:
+    """Past the KEEP newest, an entry unused for MAX_AGE_S goes (with its lock file); a recent one stays."""
+    import os
+
+    now = __import__("time").time()
+    names = [f"{i:064x}" for i in range(acados_build.KEEP + 3)]
+    for i, name in enumerate(names):  # names[0] the newest
+        (tmp_path / name).mkdir()
+        (tmp_path / f".{name}.lock").touch()
+        # names[KEEP]: past the KEEP newest but used lately (kept); the two after it: old (deleted)
+        age = 10.0 * i if i <= acados_build.KEEP else acados_build.MAX_AGE_S + 10.0 * i
+        os.utime(tmp_path / name, (now - age, now - age))
+    acados_build._prune(tmp_path)
+    left = sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith("."))
+    assert left == sorted(names[: acados_build.KEEP + 1])
+    assert not (tmp_path / f".{names[-1]}.lock").exists() and (tmp_path / f".{names[0]}.lock").exists()

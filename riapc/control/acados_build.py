@@ -38,6 +38,7 @@ import os
 import shutil
 import tempfile
 import threading
+import time
 from pathlib import Path
 from typing import Any, Iterator
 
@@ -47,7 +48,7 @@ import pinocchio as pin
 from riapc.errors import MissingExtraError, SettingsError
 from riapc.store import cache
 
-__all__ = ["EXTRA", "require", "solver_key", "OcpSpec", "solver", "SolverIO", "BUILD_COUNT"]
+__all__ = ["EXTRA", "require", "solver_key", "OcpSpec", "solver", "BUILD_COUNT"]
 
 #: The extra that brings acados and CasADi.
 EXTRA = 'pip install "riapc[peers]"'
@@ -56,6 +57,9 @@ KIND = "acados"
 #: Version of the OCP template below (part of the key): raise it when :func:`_ocp` changes meaning.
 TEMPLATE_VERSION = 1
 _STAMP = "riapc-acados.json"
+#: Solvers kept: past the newest KEEP, one unused for MAX_AGE_S is deleted after a build (5 MB each
+#: for the PUMA-560 at n_c = 10; another process may be running one used lately).
+KEEP, MAX_AGE_S = 16, 86400.0
 _LIBS = ("libblasfeo.so", "libhpipm.so", "libqpOASES_e.so.3.1", "libacados.so")
 #: Generations (code + compile) in this process: a test reads it to see a cached build reused.
 BUILD_COUNT = 0
@@ -261,6 +265,20 @@ def _stamp_ok(folder: Path, key: str, name: str) -> bool:
         return False
 
 
+def _prune(root: Path) -> None:
+    """Delete the solvers past the :data:`KEEP` newest that were not used for :data:`MAX_AGE_S`."""
+    try:
+        entries = sorted((p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")),
+                         key=lambda p: p.stat().st_mtime, reverse=True)
+        now = time.time()
+        for old in entries[KEEP:]:
+            if now - old.stat().st_mtime > MAX_AGE_S:
+                shutil.rmtree(old, ignore_errors=True)
+                (root / f".{old.name}.lock").unlink(missing_ok=True)
+    except OSError:  # another process pruning, or a folder not ours to change: only costs space
+        pass
+
+
 def _generate(spec: OcpSpec, env: dict[str, Any], name: str, folder: Path, final: Path) -> None:
     """Generate and compile the solver in ``folder``; its json then names ``final`` as its code folder."""
     global BUILD_COUNT
@@ -329,6 +347,7 @@ def solver(spec: OcpSpec) -> tuple[Any, dict[str, Any]]:
             finally:
                 shutil.rmtree(tmp, ignore_errors=True)
             generated = True
+            _prune(folder.parent)
         else:
             os.utime(folder)
         ocp = _ocp(spec, env, name, folder)
@@ -343,52 +362,3 @@ def solver(spec: OcpSpec) -> tuple[Any, dict[str, Any]]:
                 shutil.rmtree(tmp_root, ignore_errors=True)
     return s, {"key": key, "folder": str(folder), "generated": generated, "versions": dict(env["versions"]),
                "temporary": tmp_root is not None}
-
-
-class SolverIO:
-    """The solver's C setters and getters bound once (``AcadosOcpSolver.set``/``get`` re-declare their
-    ctypes signatures and check dimensions at every call: ~10x the cost of the call itself).
-
-    Every value is a C-contiguous float64 array of the field's size (the caller's buffers; not
-    checked here: :class:`~riapc.control.nmpc_acados.NmpcAcadosController` sizes them once).
-    """
-
-    _FIELDS = ("x", "u", "yref", "lbx", "ubx", "sl", "su")
-
-    def __init__(self, solver: Any) -> None:
-        lib = solver.shared_lib
-        sig = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_void_p]
-        self._out_set, self._out_get = lib.ocp_nlp_out_set, lib.ocp_nlp_out_get
-        self._cost_set, self._cons_set = lib.ocp_nlp_cost_model_set, lib.ocp_nlp_constraints_model_set
-        for f in (self._out_set, self._out_get, self._cost_set, self._cons_set):
-            f.argtypes = sig
-        self._solve = getattr(lib, f"{solver.model_name}_acados_solve")
-        self._solve.argtypes, self._solve.restype = [ctypes.c_void_p], ctypes.c_int
-        self._capsule = solver.capsule
-        self._c, self._d, self._in, self._out = solver.nlp_config, solver.nlp_dims, solver.nlp_in, solver.nlp_out
-        self._f = {name: name.encode() for name in self._FIELDS}
-        dims = lib.ocp_nlp_dims_get_from_attr
-        dims.argtypes, dims.restype = sig[:5], ctypes.c_int
-        #: (N+1,) number of soft lower/upper bounds per node (0 where the node has none).
-        self.n_soft = np.array([dims(self._c, self._d, self._out, j, b"sl") for j in range(solver.N + 1)])
-
-    def set_out(self, stage: int, field: str, value: np.ndarray) -> None:
-        """The initial guess ``x`` or ``u`` of node ``stage``."""
-        self._out_set(self._c, self._d, self._out, stage, self._f[field], value.ctypes.data)
-
-    def get_out(self, stage: int, field: str, into: np.ndarray) -> np.ndarray:
-        """The solution's ``x``, ``u``, ``sl`` or ``su`` of node ``stage``, written into ``into``."""
-        self._out_get(self._c, self._d, self._out, stage, self._f[field], into.ctypes.data)
-        return into
-
-    def set_yref(self, stage: int, value: np.ndarray) -> None:
-        """The cost's reference of node ``stage``."""
-        self._cost_set(self._c, self._d, self._in, stage, self._f["yref"], value.ctypes.data)
-
-    def set_bound(self, stage: int, field: str, value: np.ndarray) -> None:
-        """``lbx`` or ``ubx`` of node ``stage``."""
-        self._cons_set(self._c, self._d, self._in, stage, self._f[field], value.ctypes.data)
-
-    def solve(self) -> int:
-        """One call of the generated solver (one SQP-RTI iteration); its status."""
-        return int(self._solve(self._capsule))

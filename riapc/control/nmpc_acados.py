@@ -33,6 +33,7 @@ and ``reset`` clear it.
 
 from __future__ import annotations
 
+import ctypes
 import time
 from typing import Any
 
@@ -44,7 +45,7 @@ from riapc.control.settings import ControllerSettings
 from riapc.control.state import ControllerState, StepInfo
 from riapc.errors import ControllerInputError
 
-__all__ = ["NmpcAcadosController", "SLACK_L1", "SLACK_L2", "SLACK_TOL"]
+__all__ = ["NmpcAcadosController", "SolverIO", "SLACK_L1", "SLACK_L2", "SLACK_TOL"]
 
 #: L1 weight of a position-deviation slack [1/rad]: exact penalty above the constraint's multiplier
 #: (the state weights are O(10) per rad^2 on O(0.1) rad deviations, multipliers O(1)).
@@ -54,6 +55,55 @@ SLACK_L2 = 1.0e3
 #: A slack counts (``StepInfo.violation`` > 0) above this [rad]: HPIPM is an interior-point method, its
 #: slacks at the solution are positive at the scale of its complementarity tolerance (1e-8), not 0.
 SLACK_TOL = 1.0e-8
+
+
+class SolverIO:
+    """The solver's C setters and getters bound once (``AcadosOcpSolver.set``/``get`` re-declare their
+    ctypes signatures and check dimensions at every call: ~10x the cost of the call itself).
+
+    Every value is a C-contiguous float64 array of the field's size (the caller's buffers; not
+    checked here: :class:`~riapc.control.nmpc_acados.NmpcAcadosController` sizes them once).
+    """
+
+    _FIELDS = ("x", "u", "yref", "lbx", "ubx", "sl", "su")
+
+    def __init__(self, solver: Any) -> None:
+        lib = solver.shared_lib
+        sig = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_void_p]
+        self._out_set, self._out_get = lib.ocp_nlp_out_set, lib.ocp_nlp_out_get
+        self._cost_set, self._cons_set = lib.ocp_nlp_cost_model_set, lib.ocp_nlp_constraints_model_set
+        for f in (self._out_set, self._out_get, self._cost_set, self._cons_set):
+            f.argtypes = sig
+        self._solve = getattr(lib, f"{solver.model_name}_acados_solve")
+        self._solve.argtypes, self._solve.restype = [ctypes.c_void_p], ctypes.c_int
+        self._capsule = solver.capsule
+        self._c, self._d, self._in, self._out = solver.nlp_config, solver.nlp_dims, solver.nlp_in, solver.nlp_out
+        self._f = {name: name.encode() for name in self._FIELDS}
+        dims = lib.ocp_nlp_dims_get_from_attr
+        dims.argtypes, dims.restype = sig[:5], ctypes.c_int
+        #: (N+1,) number of soft lower/upper bounds per node (0 where the node has none).
+        self.n_soft = np.array([dims(self._c, self._d, self._out, j, b"sl") for j in range(solver.N + 1)])
+
+    def set_out(self, stage: int, field: str, value: np.ndarray) -> None:
+        """The initial guess ``x`` or ``u`` of node ``stage``."""
+        self._out_set(self._c, self._d, self._out, stage, self._f[field], value.ctypes.data)
+
+    def get_out(self, stage: int, field: str, into: np.ndarray) -> np.ndarray:
+        """The solution's ``x``, ``u``, ``sl`` or ``su`` of node ``stage``, written into ``into``."""
+        self._out_get(self._c, self._d, self._out, stage, self._f[field], into.ctypes.data)
+        return into
+
+    def set_yref(self, stage: int, value: np.ndarray) -> None:
+        """The cost's reference of node ``stage``."""
+        self._cost_set(self._c, self._d, self._in, stage, self._f["yref"], value.ctypes.data)
+
+    def set_bound(self, stage: int, field: str, value: np.ndarray) -> None:
+        """``lbx`` or ``ubx`` of node ``stage``."""
+        self._cons_set(self._c, self._d, self._in, stage, self._f[field], value.ctypes.data)
+
+    def solve(self) -> int:
+        """One call of the generated solver (one SQP-RTI iteration); its status."""
+        return int(self._solve(self._capsule))
 
 
 class NmpcAcadosController(ControllerBase):
@@ -101,7 +151,7 @@ class NmpcAcadosController(ControllerBase):
                                     settings.tau_max, SLACK_L1, SLACK_L2)
         self._solver, self.build_info = acados_build.solver(spec)
         self._solver.cost_set(N, "W", self._P, api="new")
-        self._io = acados_build.SolverIO(self._solver)
+        self._io = SolverIO(self._solver)
         self._Y = np.empty((N + 1, 3 * n))  # yref per node [q_r; v_r; tau_N]
         self._Xg, self._Ug = np.empty((N + 1, 2 * n)), np.empty((N, n))  # the initial guess
         # the soft rows are q's n rows at every node that has them (1..N)
