@@ -88,7 +88,7 @@ def _report(stdout: str) -> dict[str, float]:
 @pytest.mark.parametrize("host", ["fmi2_host", "fmi3_host"])
 def test_c_hosts_report_per_step_times_and_write_no_csv_for_dash(host, fmus, native: tuple[Path, Path], tmp_path: Path) -> None:
     """Both C hosts print the same second line (init_s, loop_s, each FMU's per-step median/p99/max inside
-    its DoStep: consistent, no timing asserted), and OUT_CSV "-" writes nothing (the loop's rows live in
+    its DoStep, the loop's CPU time: consistent, no timing asserted), and OUT_CSV "-" writes nothing (the loop's rows live in
     memory until after the loop in any case)."""
     cp, pp = span_params("nominal", "riapc", 4.7)
     if host == "fmi3_host":
@@ -111,6 +111,8 @@ def test_c_hosts_report_per_step_times_and_write_no_csv_for_dash(host, fmus, nat
     assert v["loop_s"] == pytest.approx(v["wall_s"] - v["init_s"], abs=2e-6)  # both printed with 6 decimals: 1e-6 each
     for fmu in ("controller", "plant"):
         assert 0 < v[f"{fmu}_median_us"] <= v[f"{fmu}_p99_us"] <= v[f"{fmu}_max_us"]
+    # the loop's CPU time (%.6f: 5e-7 s) against its per-simulated-second figure (%.6g) times the 0.1 s simulated
+    assert v["loop_cpu_s"] > 0 and v["loop_cpu_per_sim"] * 0.1 == pytest.approx(v["loop_cpu_s"], abs=1e-6)
     assert list(run.iterdir()) == []  # "-": no file written
 
 

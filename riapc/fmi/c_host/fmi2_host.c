@@ -239,6 +239,7 @@ typedef struct {
 
 static double ctrl_s, plant_s; /* time inside the controller's / plant's fmi2DoStep, first run */
 static double init_s;         /* setup to the end of both fmi2ExitInitializationMode, first run */
+static double loop_cpu_s;     /* CPU time of the process in the stepping loop, first run */
 static double *ctrl_t, *plant_t; /* per-step times inside each fmi2DoStep, first run (NULL: not kept) */
 
 /* One closed-loop run from t0 for `steps` steps; rows into out ((1 + 2n) per step). */
@@ -256,6 +257,7 @@ static int run(Fmu* c, Fmu* p, const Wiring* w, double t0, double h, long steps,
   CHECK(c->exit_init(c->c), "controller fmi2ExitInitializationMode");
   CHECK(p->exit_init(p->c), "plant fmi2ExitInitializationMode");
   if (ctrl_t) init_s = host_now() - t_init;
+  const double cpu0 = host_cpu_now();
   fmi2Real meas[2 * MAXV / 4], tau[MAXV / 4], qtrue[MAXV / 4];
   for (long k = 0; k < steps; ++k) {
     const double t = t0 + h * (double)k;
@@ -281,6 +283,7 @@ static int run(Fmu* c, Fmu* p, const Wiring* w, double t0, double h, long steps,
     memcpy(row + 1, qtrue, sizeof(double) * (size_t)n);
     memcpy(row + 1 + n, tau, sizeof(double) * (size_t)n);
   }
+  if (ctrl_t) loop_cpu_s = host_cpu_now() - cpu0;
   CHECK(c->terminate(c->c), "controller fmi2Terminate");
   CHECK(p->terminate(p->c), "plant fmi2Terminate");
   return 1;
@@ -327,7 +330,7 @@ int main(int argc, char** argv) {
   free(out1);
   free(out2);
   host_report(steps, wall, h, ctrl_us, plant_us, py);
-  host_report_steps(steps, h, init_s, wall - init_s, ctrl_first, plant_first);
+  host_report_steps(steps, h, init_s, wall - init_s, loop_cpu_s, ctrl_first, plant_first);
   free(ctrl_first);
   free(plant_first);
   if (!same) { fprintf(stderr, "the run after fmi2Reset differs from the first\n"); return 3; }

@@ -250,6 +250,7 @@ typedef struct {
 
 static double ctrl_s, plant_s; /* time inside the controller's / plant's fmi3DoStep, first run */
 static double init_s;         /* fmi3EnterInitializationMode to the end of both fmi3ExitInitializationMode, first run */
+static double loop_cpu_s;     /* CPU time of the process in the stepping loop, first run */
 static double *ctrl_t, *plant_t; /* per-step times inside each fmi3DoStep, first run (NULL: not kept) */
 
 static int step(Fmu* f, double t, double h, const char* what) {
@@ -277,6 +278,7 @@ static int run(Fmu* c, Fmu* p, const Wiring* w, double t0, double h, long steps,
   CHECK(c->exit_init(c->c), "controller fmi3ExitInitializationMode");
   CHECK(p->exit_init(p->c), "plant fmi3ExitInitializationMode");
   if (ctrl_t) init_s = host_now() - t_init;
+  const double cpu0 = host_cpu_now();
   fmi3Float64 meas[2 * MAXN], tau[MAXN], qtrue[MAXN];
   for (long k = 0; k < steps; ++k) {
     const double t = t0 + h * (double)k;
@@ -302,6 +304,7 @@ static int run(Fmu* c, Fmu* p, const Wiring* w, double t0, double h, long steps,
     memcpy(row + 1, qtrue, sizeof(double) * n);
     memcpy(row + 1 + n, tau, sizeof(double) * n);
   }
+  if (ctrl_t) loop_cpu_s = host_cpu_now() - cpu0;
   CHECK(c->terminate(c->c), "controller fmi3Terminate");
   CHECK(p->terminate(p->c), "plant fmi3Terminate");
   return 1;
@@ -357,7 +360,7 @@ int main(int argc, char** argv) {
   free(out1);
   free(out2);
   host_report(steps, wall, h, ctrl_us, plant_us, py);
-  host_report_steps(steps, h, init_s, wall - init_s, ctrl_first, plant_first);
+  host_report_steps(steps, h, init_s, wall - init_s, loop_cpu_s, ctrl_first, plant_first);
   free(ctrl_first);
   free(plant_first);
   if (!same) { fprintf(stderr, "the run after fmi3Reset differs from the first\n"); return 3; }

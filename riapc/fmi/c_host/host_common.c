@@ -150,6 +150,20 @@ double host_now(void) {
 #endif
 }
 
+double host_cpu_now(void) {
+#ifdef _WIN32
+  FILETIME created, exited, kernel, user;
+  if (!GetProcessTimes(GetCurrentProcess(), &created, &exited, &kernel, &user)) return 0.0;
+  const double k = (double)(((unsigned long long)kernel.dwHighDateTime << 32) | kernel.dwLowDateTime);
+  const double u = (double)(((unsigned long long)user.dwHighDateTime << 32) | user.dwLowDateTime);
+  return 1e-7 * (k + u); /* 100 ns units */
+#else
+  struct timespec ts;
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return ts.tv_sec + 1e-9 * ts.tv_nsec;
+#endif
+}
+
 void host_report(long steps, double wall, double h, double ctrl_us, double plant_us, int libpython) {
   printf("steps %ld wall_s %.6f sim_s %.6f wall_per_sim %.6g controller_us %.2f plant_us %.2f libpython %s\n", steps, wall,
          steps * h, wall / (steps * h), ctrl_us, plant_us, libpython ? "yes" : "no");
@@ -166,12 +180,13 @@ static double host_quantile(const double* v, long n, double q) {
   return v[i < 0 ? 0 : (i >= n ? n - 1 : i)];
 }
 
-void host_report_steps(long steps, double h, double init_s, double loop_s, double* ctrl, double* plant) {
+void host_report_steps(long steps, double h, double init_s, double loop_s, double loop_cpu_s, double* ctrl, double* plant) {
   qsort(ctrl, (size_t)steps, sizeof(double), host_cmp);
   qsort(plant, (size_t)steps, sizeof(double), host_cmp);
   printf("init_s %.6f loop_s %.6f loop_per_sim %.6g controller_median_us %.2f controller_p99_us %.2f "
-         "controller_max_us %.2f plant_median_us %.2f plant_p99_us %.2f plant_max_us %.2f\n", init_s, loop_s,
+         "controller_max_us %.2f plant_median_us %.2f plant_p99_us %.2f plant_max_us %.2f loop_cpu_s %.6f loop_cpu_per_sim %.6g\n",
+         init_s, loop_s,
          loop_s / (steps * h), 1e6 * host_quantile(ctrl, steps, 0.5), 1e6 * host_quantile(ctrl, steps, 0.99),
          1e6 * ctrl[steps - 1], 1e6 * host_quantile(plant, steps, 0.5), 1e6 * host_quantile(plant, steps, 0.99),
-         1e6 * plant[steps - 1]);
+         1e6 * plant[steps - 1], loop_cpu_s, loop_cpu_s / (steps * h));
 }

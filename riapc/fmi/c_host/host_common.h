@@ -47,12 +47,16 @@ int host_write_csv(const char* path, const double* rows, long steps, size_t cols
 int host_libpython_mapped(void);
 /* A monotonic clock, s. */
 double host_now(void);
+/* The CPU time this process has used (all threads), s: unlike host_now, it does not count the time the
+ * process waits for a core (another process running on a shared machine). */
+double host_cpu_now(void);
 /* stdout: "steps N wall_s W sim_s S wall_per_sim X controller_us C plant_us P libpython no|yes". */
 void host_report(long steps, double wall, double h, double ctrl_us, double plant_us, int libpython);
 /* A second stdout line, per-step times of the first run (sorts the arrays in place):
  * "init_s I loop_s L loop_per_sim X controller_median_us .. controller_p99_us .. controller_max_us ..
- *  plant_median_us .. plant_p99_us .. plant_max_us ..": I = setup to the end of fmi2/fmi3ExitInitializationMode
- * (both FMUs), L = the stepping loop alone. */
-void host_report_steps(long steps, double h, double init_s, double loop_s, double* ctrl, double* plant);
+ *  plant_median_us .. plant_p99_us .. plant_max_us .. loop_cpu_s C loop_cpu_per_sim Y": I = setup to the end
+ * of fmi2/fmi3ExitInitializationMode (both FMUs), L = the stepping loop alone (wall), C = the process's CPU
+ * time in that loop (on a loaded machine L - C is mostly waiting for a core). */
+void host_report_steps(long steps, double h, double init_s, double loop_s, double loop_cpu_s, double* ctrl, double* plant);
 
 #endif
