@@ -121,6 +121,7 @@ class PlantSlave final : public Slave {
       key_ = key;
     }
     if (!ee_.empty() && !plant_->has_ee()) return "invalid parameters: ee_pos: the model has no 'ee' frame";
+    saved_ = plant_->state;  // sized here: on_step's copy then allocates nothing, the first step's included
     publish();
     return "";
   }

@@ -235,6 +235,8 @@ fmi2Status Slave::exit_initialization_mode() {
     return fail(fmi2Error, std::string(fn(Call::ExitInitializationMode)) + ": " + msg);
   }
   init_error_.clear();
+  saved_r_ = v_.r;  // sized here: a step copies into them without allocating, the first one too
+  saved_b_ = v_.b;
   mode_ = Mode::stepping;
   last_step_end_ = start_time_;
   return fmi2OK;
