@@ -245,3 +245,13 @@ def test_old_solvers_are_pruned_past_the_newest_kept(tmp_path) -> None:
     left = sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith("."))
     assert left == sorted(names[: acados_build.KEEP + 1])
     assert not (tmp_path / f".{names[-1]}.lock").exists() and (tmp_path / f".{names[0]}.lock").exists()
+
+
+def test_no_lq_gain_to_report(cache_dir) -> None:
+    """The NMPC has no (A, B, K) in its step: riapc bench reports no gain error for it."""
+    _need("acados")
+    _need("casadi")
+    from riapc.experiments import bench
+
+    c = make_controller("nmpc_acados", _two_link(), None, ControllerSettings.generic(2, tau_max=20.0, horizon=3))
+    assert c.gains is None and c.model_matrices is None and not bench._has_gains(c)

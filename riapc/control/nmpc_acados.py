@@ -164,6 +164,17 @@ class NmpcAcadosController(ControllerBase):
         self.last_solver_s = 0.0
         self.reset()
 
+    @property
+    def gains(self) -> None:  # type: ignore[override]
+        """None: the NMPC's step has no LQ gain (P_LQ is only its terminal weight; ``riapc bench``
+        reports no gain error for it)."""
+        return None
+
+    @property
+    def model_matrices(self) -> None:  # type: ignore[override]
+        """None: the step has no linear model (A, B); the OCP has the nonlinear one."""
+        return None
+
     def reset(self) -> None:
         """Back to the initial state (no warm start)."""
         super().reset()
