@@ -38,6 +38,14 @@ def _two_link() -> pin.Model:
     return m
 
 
+def _rest(model: pin.Model, samples: int = 40) -> trajectory.Reference:
+    """A reference resting at the neutral pose (h = 1 ms): the two-link tests' built-in reference."""
+    q = np.tile(pin.neutral(model), (samples, 1))
+    z = np.zeros_like(q)
+    return trajectory.Reference(h=0.001, t=0.001 * np.arange(samples), q=q, qd=z, qdd=z,
+                                tau=trajectory.nominal_torques(model, q, z, z), waypoints=np.empty((0, 3)))
+
+
 # ------------------------------------------------------------------ always (with or without the extra)
 def test_importing_riapc_and_the_catalogue_imports_neither_acados_nor_casadi() -> None:
     code = ("import sys, riapc, riapc.cli; from riapc.control import catalogue, factory; catalogue.names(); "
@@ -60,6 +68,14 @@ def test_a_missing_extra_is_one_line_naming_it(monkeypatch: pytest.MonkeyPatch) 
     with pytest.raises(MissingExtraError, match=r'pip install "riapc\[peers\]"') as err:
         make_controller("nmpc_acados", robots.puma560(), trajectory.default_reference())
     assert "\n" not in str(err.value) and isinstance(err.value, SettingsError)
+
+
+def test_no_reference_is_refused_before_any_work() -> None:
+    """Its OCP tracks the reference's samples: built without one it could never step."""
+    before = acados_build.BUILD_COUNT
+    with pytest.raises(SettingsError, match=r"^controller nmpc_acados: needs a reference") as err:
+        make_controller("nmpc_acados", _two_link(), None, ControllerSettings.generic(2, tau_max=20.0, horizon=3))
+    assert "\n" not in str(err.value) and acados_build.BUILD_COUNT == before
 
 
 def test_not_in_the_fmu() -> None:
@@ -149,6 +165,18 @@ def test_warm_start_is_the_previous_solution_shifted(puma) -> None:
     c.step(3.001, ref.q[k + 1] + 0.01, ref.qd[k + 1])
     assert np.array_equal(c._Xg[1:-1], X1[2:]) and np.array_equal(c._Xg[-1], X1[-1])
     assert np.array_equal(c._Ug[:-1], U1[1:]) and np.array_equal(c._Ug[-1], U1[-1])
+    N, n = c.N, c.n
+    X2, U2 = c._X.copy(), c._U.copy()
+    c.step(3.004, ref.q[k + 4] + 0.01, ref.qd[k + 4])  # 3 samples later: shifted by 3 nodes
+    assert np.array_equal(c._Xg[1:N - 2], X2[4:]) and np.all(c._Xg[N - 2:] == X2[-1])
+    assert np.array_equal(c._Ug[:N - 3], U2[3:]) and np.all(c._Ug[N - 3:] == U2[-1])
+    X3 = c._X.copy()
+    c.step(3.004, ref.q[k + 4] + 0.01, ref.qd[k + 4])  # the same sample again: no shift
+    assert np.array_equal(c._Xg[1:], X3[1:])
+    for t in (3.002, 3.004 + 0.001 * N):  # back in time, or a horizon or more ahead: from the reference
+        j = ref.index(t)
+        c.step(t, ref.q[j] + 0.01, ref.qd[j])
+        assert np.array_equal(c._Xg[1:, :n], ref.q[j + 1:j + N + 1]) and np.array_equal(c._Ug, ref.tau[j:j + N])
     c.reset()
     assert c._X is None and c._U is None
 
@@ -187,29 +215,85 @@ def test_the_generated_solver_is_cached_and_reused(cache_dir, tmp_path) -> None:
     model = _two_link()
     s = ControllerSettings.generic(2, tau_max=20.0, horizon=3)
     before = acados_build.BUILD_COUNT
-    c1 = make_controller("nmpc_acados", model, None, s)
+    c1 = make_controller("nmpc_acados", model, _rest(model), s)
     assert c1.build_info["generated"] and acados_build.BUILD_COUNT == before + 1
     folder = c1.build_info["folder"]
     assert folder.startswith(str(cache_dir))
-    c2 = make_controller("nmpc_acados", model, None, s)
+    c2 = make_controller("nmpc_acados", model, _rest(model), s)
     assert not c2.build_info["generated"] and acados_build.BUILD_COUNT == before + 1 and c2.build_info["folder"] == folder
-    urdf_free = ("import numpy as np, pinocchio as pin, sys; sys.path.insert(0, %r); from test_nmpc_acados import _two_link; "
+    urdf_free = ("import numpy as np, pinocchio as pin, sys; sys.path.insert(0, %r); from test_nmpc_acados import _two_link, _rest; "
                  "from riapc.control.controllers import make_controller; from riapc.control.settings import ControllerSettings; "
                  "from riapc.control import acados_build as ab; "
-                 "c = make_controller('nmpc_acados', _two_link(), None, ControllerSettings.generic(2, tau_max=20.0, horizon=3)); "
+                 "c = make_controller('nmpc_acados', _two_link(), _rest(_two_link()), ControllerSettings.generic(2, tau_max=20.0, horizon=3)); "
                  "print(c.build_info['generated'], ab.BUILD_COUNT, c.build_info['folder'])") % str(
                      __import__("pathlib").Path(__file__).parent)
     out = subprocess.run([sys.executable, "-c", urdf_free], capture_output=True, text=True, check=True).stdout.split()
     assert out[-3:] == ["False", "0", folder]
-    c3 = make_controller("nmpc_acados", model, None, s.replace(horizon=4))  # another key
+    c3 = make_controller("nmpc_acados", model, _rest(model), s.replace(horizon=4))  # another key
     assert c3.build_info["generated"] and c3.build_info["folder"] != folder
+
+
+@pytest.mark.parametrize("cached", [True, False])
+def test_a_failed_build_is_one_line_and_leaves_no_folder(cached: bool, cache_dir, tmp_path, monkeypatch) -> None:
+    """No make on PATH: one SettingsError line naming it; no temporary folder or half entry is left."""
+    _need("acados")
+    _need("casadi")
+    import os
+    import tempfile
+
+    (tmp_path / "bin").mkdir()
+    (tmp_path / "tmp").mkdir()
+    monkeypatch.setenv("PATH", str(tmp_path / "bin"))
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
+    if not cached:
+        monkeypatch.setenv("RIAPC_NO_CACHE", "1")
+    model = _two_link()
+    before = dict(os.environ)
+    with pytest.raises(SettingsError, match=r"^controller nmpc_acados: .*\bmake\b") as err:
+        make_controller("nmpc_acados", model, _rest(model), ControllerSettings.generic(2, tau_max=20.0, horizon=5))
+    assert "\n" not in str(err.value) and dict(os.environ) == before
+    assert list((tmp_path / "tmp").iterdir()) == []
+    entries = (cache_dir / "acados").iterdir() if (cache_dir / "acados").exists() else ()
+    assert [p.name for p in entries if not p.name.endswith(".lock")] == []
+
+
+def test_the_environment_is_the_users_after_a_build_and_a_load(cache_dir, monkeypatch) -> None:
+    """ACADOS_SOURCE_DIR, TERA_PATH, LD_LIBRARY_PATH are set only while the solver is generated."""
+    _need("acados")
+    _need("casadi")
+    import os
+
+    monkeypatch.setenv("ACADOS_SOURCE_DIR", "/nonexistent/a-users-acados")  # a user's own: kept, not used
+    monkeypatch.setenv("LD_LIBRARY_PATH", "/nonexistent/lib")
+    monkeypatch.delenv("TERA_PATH", raising=False)
+    monkeypatch.delenv("ACADOS_PYTHON_INTERFACE_PATH", raising=False)
+    model, s = _two_link(), ControllerSettings.generic(2, tau_max=20.0, horizon=3)
+    before = dict(os.environ)
+    c1 = make_controller("nmpc_acados", model, _rest(model), s)
+    assert c1.build_info["generated"] and dict(os.environ) == before
+    c2 = make_controller("nmpc_acados", model, _rest(model), s)
+    assert not c2.build_info["generated"] and dict(os.environ) == before
+
+
+def test_the_key_has_the_ocp_code_and_the_imported_casadi(monkeypatch) -> None:
+    """The cache key hashes acados_build.py (the OCP's layout) and CasADi's version is the imported module's."""
+    _need("acados")
+    ca = _need("casadi")
+    env = acados_build.require()
+    assert env["versions"]["casadi"] == ca.__version__
+    seen = []
+    real = acados_build.cache.source_digest
+    monkeypatch.setattr(acados_build.cache, "source_digest", lambda folder, names: (seen.append(names), real(folder, names))[1])
+    spec = acados_build.OcpSpec(_two_link(), 3, 0.001, np.ones(4), np.ones(2), np.full(2, 20.0), 1.0, 1.0)
+    acados_build.solver_key(spec, env)
+    assert seen and {"casadi_dynamics.py", "acados_build.py"} <= set(seen[0])
 
 
 def test_with_the_cache_off_a_build_generates_into_a_temporary_folder(monkeypatch) -> None:
     _need("acados")
     _need("casadi")
     monkeypatch.setenv("RIAPC_NO_CACHE", "1")
-    c = make_controller("nmpc_acados", _two_link(), None, ControllerSettings.generic(2, tau_max=20.0, horizon=3))
+    c = make_controller("nmpc_acados", _two_link(), _rest(_two_link()), ControllerSettings.generic(2, tau_max=20.0, horizon=3))
     info = c.build_info
     assert info["generated"] and info["temporary"]
     assert not __import__("os").path.exists(info["folder"])  # removed once loaded; the solver still runs
@@ -220,9 +304,9 @@ def test_two_processes_building_at_once_generate_once(cache_dir) -> None:
     """Two builders of one key started together: the per-key lock lets one generate, the other loads."""
     _need("acados")
     _need("casadi")
-    code = ("import sys; sys.path.insert(0, %r); from test_nmpc_acados import _two_link; "
+    code = ("import sys; sys.path.insert(0, %r); from test_nmpc_acados import _two_link, _rest; "
             "from riapc.control.controllers import make_controller; from riapc.control.settings import ControllerSettings; "
-            "c = make_controller('nmpc_acados', _two_link(), None, ControllerSettings.generic(2, tau_max=20.0, horizon=2)); "
+            "c = make_controller('nmpc_acados', _two_link(), _rest(_two_link()), ControllerSettings.generic(2, tau_max=20.0, horizon=2)); "
             "print(c.build_info['generated'])") % str(__import__("pathlib").Path(__file__).parent)
     procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True) for _ in range(2)]
     outs = sorted(p.communicate()[0].split()[-1] for p in procs)
@@ -253,5 +337,5 @@ def test_no_lq_gain_to_report(cache_dir) -> None:
     _need("casadi")
     from riapc.experiments import bench
 
-    c = make_controller("nmpc_acados", _two_link(), None, ControllerSettings.generic(2, tau_max=20.0, horizon=3))
+    c = make_controller("nmpc_acados", _two_link(), _rest(_two_link()), ControllerSettings.generic(2, tau_max=20.0, horizon=3))
     assert c.gains is None and c.model_matrices is None and not bench._has_gains(c)

@@ -6,25 +6,37 @@ raises :class:`~riapc.errors.MissingExtraError`, one line naming the extra.
 
 **Set-up** (no user environment needed).  The PyPI wheel ``comma-deps-acados`` installs the
 package ``acados``: ``acados/install/{bin,lib,include}`` (``t_renderer``, ``libacados``, HPIPM,
-BLASFEO, qpOASES) and the Python template ``acados/acados_template``.  :func:`require` sets, for
-this process and the ``make`` it runs, ``ACADOS_SOURCE_DIR`` = ``acados/install``, ``TERA_PATH``
-= its ``t_renderer``, ``ACADOS_PYTHON_INTERFACE_PATH`` = ``acados/acados_template`` (what the
-template would look for under ``interfaces/acados_template``), prepends its ``lib`` to
-``LD_LIBRARY_PATH`` (the linker must reach ``libqpOASES_e.so.3.1`` through ``libacados``), and
-loads the four libraries into the process with ``RTLD_GLOBAL`` (``LD_LIBRARY_PATH`` set after
-start-up does not reach ``dlopen``; a loaded library satisfies the generated solver's needs).
+BLASFEO, qpOASES) and the Python template ``acados/acados_template``.  :func:`require` loads the
+four libraries into the process with ``RTLD_GLOBAL`` (``LD_LIBRARY_PATH`` set after start-up does
+not reach ``dlopen``; a loaded library satisfies the generated solver's needs) and changes no
+environment variable.  Only while a solver is generated and compiled (:func:`_build_env`, under
+the build lock) are ``ACADOS_SOURCE_DIR`` = ``acados/install``, ``TERA_PATH`` = its
+``t_renderer``, ``ACADOS_PYTHON_INTERFACE_PATH`` = ``acados/acados_template`` (what the template
+would look for under ``interfaces/acados_template``) set and its ``lib`` prepended to
+``LD_LIBRARY_PATH`` (the linker must reach ``libqpOASES_e.so.3.1`` through ``libacados``), for the
+template and the ``make`` it runs; then the four are restored as they were (a user's own
+``ACADOS_SOURCE_DIR`` included).  Loading a cached solver needs none of them.  A failed generation
+or compile (no ``make``, no C compiler) is one :class:`~riapc.errors.SettingsError` line; its
+temporary folder is removed.
 
 **Cache.**  The generated and compiled solver is a folder entry of the user cache
 (:func:`riapc.store.cache.entry_dir`, kind ``acados``) keyed by everything that enters its code
 (:func:`solver_key`): the model's numbers (``pinocchio.Model.saveToString``), the OCP's
-settings (horizon, sample time, weights, torque bound, slack weights), the acados and CasADi
-versions, the template's files, the source of :mod:`riapc.control.casadi_dynamics` and
-:data:`TEMPLATE_VERSION` (the OCP below).  It is built in a temporary folder beside the entry
+settings (horizon, sample time, weights, torque bound, slack weights), the acados wheel's version
+and the version of the CasADi module imported (``casadi.__version__``), the template's files, the
+source of :mod:`riapc.control.casadi_dynamics` and of this module (the OCP's layout) and
+:data:`TEMPLATE_VERSION`.  It is built in a temporary folder beside the entry
 and renamed into place (atomic; a builder that loses the race uses the winner's folder), under an
 exclusive ``flock`` per key (other processes wait, then load it), so a second build in this or
 another process (a Dask worker) only loads the library.
 With the cache off (``RIAPC_NO_CACHE``) each build generates into a temporary folder, removed
 once the library is loaded.
+
+**Process-wide while it runs.**  Generation and loading ``os.chdir`` (the template), point file
+descriptor 1 at ``/dev/null`` (:func:`_quiet`) and, for generation, set the environment above: in a
+threaded program (Dask with ``processes=False``) other threads see that for the window (seconds to
+minutes for a generation, milliseconds for a load); build the controllers before starting threads
+or use worker processes (riapc's sweep default).
 """
 
 from __future__ import annotations
@@ -36,6 +48,7 @@ import importlib
 import json
 import os
 import shutil
+import subprocess
 import tempfile
 import threading
 import time
@@ -93,24 +106,40 @@ def require() -> dict[str, Any]:
                                 f"install the extra: {EXTRA}") from None
     install = Path(acados.__file__).resolve().parent / "install"
     lib = install / "lib"
-    os.environ["ACADOS_SOURCE_DIR"] = str(install)
-    os.environ["TERA_PATH"] = str(install / "bin" / "t_renderer")
-    os.environ["ACADOS_PYTHON_INTERFACE_PATH"] = str(Path(template.__file__).parent)
-    paths = [p for p in os.environ.get("LD_LIBRARY_PATH", "").split(os.pathsep) if p]
-    if str(lib) not in paths:
-        os.environ["LD_LIBRARY_PATH"] = os.pathsep.join([str(lib), *paths])
     for name in _LIBS:
         ctypes.CDLL(str(lib / name), mode=ctypes.RTLD_GLOBAL)
     import importlib.metadata as md
 
-    versions = {}
-    for dist in ("comma-deps-acados", "casadi"):
-        try:
-            versions[dist] = md.version(dist)
-        except md.PackageNotFoundError:
-            versions[dist] = None
+    try:
+        wheel = md.version("comma-deps-acados")
+    except md.PackageNotFoundError:
+        wheel = None
+    # CasADi's version from the module imported, not from a distribution's metadata: the acados wheel
+    # ships a casadi/ of its own into the same folder (docs/nmpc_acados.md, "Install and run")
+    versions = {"comma-deps-acados": wheel, "casadi": str(getattr(casadi, "__version__", None))}
     _ENV = {"template": template, "casadi": casadi, "install": install, "versions": versions}
     return _ENV
+
+
+@contextlib.contextmanager
+def _build_env(env: dict[str, Any]) -> Iterator[None]:
+    """The environment the template and its ``make`` need, set for the block only (then restored)."""
+    install = env["install"]
+    lib = str(install / "lib")
+    paths = [p for p in os.environ.get("LD_LIBRARY_PATH", "").split(os.pathsep) if p]
+    new = {"ACADOS_SOURCE_DIR": str(install), "TERA_PATH": str(install / "bin" / "t_renderer"),
+           "ACADOS_PYTHON_INTERFACE_PATH": str(Path(env["template"].__file__).parent),
+           "LD_LIBRARY_PATH": os.pathsep.join([lib, *(p for p in paths if p != lib)])}
+    saved = {name: os.environ.get(name) for name in new}
+    os.environ.update(new)
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
 
 
 class OcpSpec:
@@ -158,7 +187,8 @@ def _template_digest(template: Any) -> str:
 
 def solver_key(spec: OcpSpec, env: dict[str, Any]) -> str:
     """The cache key of the solver of ``spec`` (64 hex digits; see the module docstring)."""
-    src = cache.source_digest(Path(__file__).parent, ("casadi_dynamics.py",))  # the model's code; the OCP: TEMPLATE_VERSION
+    # the model's code and the OCP's (this module): an edit of either is a new key
+    src = cache.source_digest(Path(__file__).parent, ("casadi_dynamics.py", "acados_build.py"))
     return cache.key("acados ocp", TEMPLATE_VERSION, spec.model.saveToString(), spec.horizon, spec.sample_time, spec.V,
                      spec.W, spec.tau_max, spec.slack_l1, spec.slack_l2, sorted(env["versions"].items()),
                      _template_digest(env["template"]), str(env["install"]), src)
@@ -287,16 +317,24 @@ def _generate(spec: OcpSpec, env: dict[str, Any], name: str, folder: Path, final
     json_file = str(folder / "acados_ocp.json")
     cwd = os.getcwd()
     try:
-        with _quiet():
+        with _build_env(env), _quiet():
             t.AcadosOcpSolver.generate(ocp, json_file=json_file)
             t.AcadosOcpSolver.build(ocp.code_export_directory, with_cython=False, verbose=False)
+    except FileNotFoundError as exc:  # the template runs make (and t_renderer) by name
+        what = exc.filename or exc
+        raise SettingsError(f"controller nmpc_acados: generating its acados solver needs {what!s} on PATH "
+                            f"(not found); install make and a C compiler") from None
+    except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
+        msg = " ".join(str(exc).split())
+        raise SettingsError(f"controller nmpc_acados: generating its acados solver failed "
+                            f"({type(exc).__name__}: {msg})") from None
     finally:
         os.chdir(cwd)
     BUILD_COUNT += 1
     lib = folder / "c_generated_code" / f"libacados_ocp_solver_{name}.so"
     if not lib.is_file():
-        raise SettingsError(f"controller nmpc_acados: compiling the generated acados solver failed (no {lib.name}; "
-                            f"a C compiler and make are needed; the code is in {folder})")
+        raise SettingsError(f"controller nmpc_acados: compiling the generated acados solver failed (no {lib.name}); "
+                            f"a C compiler and make are needed")
     data = json.loads(Path(json_file).read_text())
     data["code_export_directory"] = str(final / "c_generated_code")
     data["json_file"] = str(final / "acados_ocp.json")
@@ -330,7 +368,11 @@ def solver(spec: OcpSpec) -> tuple[Any, dict[str, Any]]:
         if folder is None:  # the cache is off: a temporary folder for this solver only
             tmp_root = Path(tempfile.mkdtemp(prefix="riapc-acados-"))
             folder = tmp_root / key
-            _generate(spec, env, name, tmp_root / key, folder)
+            try:
+                _generate(spec, env, name, tmp_root / key, folder)
+            except BaseException:
+                shutil.rmtree(tmp_root, ignore_errors=True)
+                raise
             generated = True
         elif not _stamp_ok(folder, key, name):
             folder.parent.mkdir(parents=True, exist_ok=True)

@@ -23,12 +23,15 @@ bound is hard, the position-deviation bound soft (L1 + L2 slacks s, weights :dat
 s / x~max is ``StepInfo.violation`` (0: none).
 
 One SQP-RTI iteration per step (``PARTIAL_CONDENSING_HPIPM``), warm-started from the previous
-step's solution shifted by one node (the last node repeated; the first step, and the step after a
-failed one, start from the reference).  A solver status != 0 is ``StepInfo.feasible = False``
-(riapc's "infeasible steps"); the torque applied is then the solver's u_0 clipped to tau_M when it
-is finite, else the previous plan's next input (else tau_N(k)) clipped, and the next step starts
-from the reference again.  The warm start is not part of :class:`ControllerState`: ``set_state``
-and ``reset`` clear it.
+step's solution shifted by d = k - k_prev nodes, the reference samples passed since it (the last
+node repeated; d = 0, the same sample again, is no shift); a step with d < 0 or d >= N, the first
+step, and the step after a failed one start from the reference.  A solver status != 0 is
+``StepInfo.feasible = False`` (riapc's "infeasible steps"); the torque applied is then the
+solver's u_0 clipped to tau_M when it is finite, else the previous plan's next input (else
+tau_N(k)) clipped, the solver's iterate (multipliers, slacks, QP memory) is reset to zeros
+(``AcadosOcpSolver.reset``: a failed iterate's multipliers would seed the next QP) and the next
+step starts from the reference again.  The warm start is not part of :class:`ControllerState`:
+``set_state`` and ``reset`` clear it (``reset`` also resets the solver's iterate).
 """
 
 from __future__ import annotations
@@ -43,7 +46,7 @@ import pinocchio as pin
 from riapc.control.base import ControllerBase, ReferenceLike
 from riapc.control.settings import ControllerSettings
 from riapc.control.state import ControllerState, StepInfo
-from riapc.errors import ControllerInputError
+from riapc.errors import ControllerInputError, SettingsError
 
 __all__ = ["NmpcAcadosController", "SolverIO", "SLACK_L1", "SLACK_L2", "SLACK_TOL"]
 
@@ -132,6 +135,9 @@ class NmpcAcadosController(ControllerBase):
     def __init__(self, model: pin.Model, reference: ReferenceLike | None, settings: ControllerSettings) -> None:
         from riapc.control import acados_build
 
+        if reference is None:  # the OCP tracks the built-in reference's samples: without one no step can run
+            raise SettingsError("controller nmpc_acados: needs a reference (its OCP tracks the reference's "
+                                "samples k..k+N); got None")
         acados_build.require()  # a missing extra is one line, before any work
         self._solver = None
         super().__init__(model, reference, settings, 1)
@@ -139,11 +145,7 @@ class NmpcAcadosController(ControllerBase):
         self.N = N
         self._tau_max = np.asarray(settings.tau_max)
         self._dq_max = np.asarray(settings.dq_max)
-        if reference is not None:
-            q0, v0, tau0 = reference.q[0], reference.qd[0], reference.tau[0]
-        else:
-            q0, v0 = pin.neutral(model), np.zeros(n)
-            tau0 = pin.rnea(model, self.data, q0, v0, np.zeros(n))
+        q0, v0, tau0 = reference.q[0], reference.qd[0], reference.tau[0]
         self.update_model(q0, v0, tau0)  # the first update: an exact DARE
         self._P = self.state.P[0].copy()
         self._gain_residual = float(self.state.gain_residual)
@@ -176,14 +178,18 @@ class NmpcAcadosController(ControllerBase):
         return None
 
     def reset(self) -> None:
-        """Back to the initial state (no warm start)."""
+        """Back to the initial state (no warm start; the solver's iterate reset to zeros)."""
         super().reset()
         self._X = self._U = None
+        self._k_prev = -1
+        if self._solver is not None:
+            self._solver.reset()
 
     def set_state(self, state: ControllerState) -> None:
         """Restore a state from :meth:`get_state` (the warm start is cleared)."""
         super().set_state(state)
         self._X = self._U = None
+        self._k_prev = -1
 
     def _horizon_reference(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(q_r (N+1, n) [rad], v_r (N+1, n) [rad/s], tau_N (N+1, n) [N m]) at samples k..k+N."""
@@ -215,12 +221,13 @@ class NmpcAcadosController(ControllerBase):
             if j:
                 io.set_bound(j, "lbx", lo[j])
                 io.set_bound(j, "ubx", hi[j])
-        if self._X is None:  # from the reference
+        d = self._k - self._k_prev  # reference samples since the plan in self._X, self._U
+        if self._X is None or not 0 <= d < N:  # from the reference
             X[:, :n], X[:, n:] = qr, vr
             U[:] = tr[:N]
-        else:  # the previous solution shifted by one node, the last repeated
-            X[:-1], X[-1] = self._X[1:], self._X[-1]
-            U[:-1], U[-1] = self._U[1:], self._U[-1]
+        else:  # the previous solution shifted by d nodes, the last repeated
+            X[:N + 1 - d], X[N + 1 - d:] = self._X[d:], self._X[-1]
+            U[:N - d], U[N - d:] = self._U[d:], self._U[-1]
         X[0] = x0
         for j in range(N):
             io.set_out(j, "x", X[j])
@@ -251,8 +258,12 @@ class NmpcAcadosController(ControllerBase):
             tau = np.clip(tau_n, -self._tau_max, self._tau_max)
         if feasible and np.all(np.isfinite(Xs)) and np.all(np.isfinite(Us)):
             self._X, self._U = Xs, Us
+            self._k_prev = self._k
         else:
             self._X = self._U = None
+            self._k_prev = -1
+            if not feasible:
+                self._solver.reset()
         self.state.steps += 1
         info = StepInfo(alpha=float("nan"), rho=0.0, feasible=feasible, tau_feedback=tau - tau_n,
                         tau_robust=np.zeros(n), tau_nominal=np.array(tau_n, copy=True),
