@@ -224,3 +224,52 @@ def test_no_source_to_hash_caches_nothing(puma, cache_dir, solves, monkeypatch) 
     first = short_path(puma)
     solves.clear()
     assert same_bits(short_path(puma), first) and solves and not entries(cache_dir)
+
+
+def _stamped(folder: Path) -> bool:
+    return (folder / "stamp").is_file()
+
+
+def test_install_entry_keeps_an_entry_put_there_during_its_build(tmp_path) -> None:
+    """A builder without the lock (no fcntl) that finishes first: its entry checks, so it is kept, not
+    deleted and replaced (the stamp is checked again before any deletion)."""
+    entry = tmp_path / ("a" * 64)
+
+    def build(tmp: Path) -> None:
+        (tmp / "stamp").write_text("mine")
+        entry.mkdir()
+        (entry / "stamp").write_text("theirs")  # the other builder's rename lands meanwhile
+
+    assert cache.install_entry(entry, _stamped, build, keep=4, max_age_s=1.0) is False
+    assert (entry / "stamp").read_text() == "theirs" and [p.name for p in tmp_path.iterdir()] == [entry.name]
+    assert cache.install_entry(entry, _stamped, build, keep=4, max_age_s=1.0) is False  # found: no build
+
+
+def test_install_entry_replaces_a_failed_entry_and_leaves_no_temporary(tmp_path) -> None:
+    entry = tmp_path / ("b" * 64)
+    entry.mkdir()
+    (entry / "half").write_text("")  # no stamp: a failed entry
+    assert cache.install_entry(entry, _stamped, lambda tmp: (tmp / "stamp").write_text("new"), keep=4,
+                               max_age_s=1.0) is True
+    assert sorted(p.name for p in entry.iterdir()) == ["stamp"] and [p.name for p in tmp_path.iterdir()] == [entry.name]
+    with pytest.raises(RuntimeError, match="fails its own check"):
+        cache.install_entry(tmp_path / ("c" * 64), _stamped, lambda tmp: None, keep=4, max_age_s=1.0)
+    assert [p.name for p in tmp_path.iterdir()] == [entry.name]
+
+
+def test_prune_leaves_an_entry_whose_lock_is_held(tmp_path) -> None:
+    """An old entry that another holder has locked (building or checking it) is not deleted under it."""
+    import os
+    import time
+
+    pytest.importorskip("fcntl")
+    old = time.time() - 100.0
+    names = [f"{i:064x}" for i in range(3)]
+    for name in names:
+        (tmp_path / name).mkdir()
+        os.utime(tmp_path / name, (old, old))
+    with cache.entry_lock(tmp_path / names[0]) as held:  # flock: a second open file is another holder
+        assert held
+        cache.prune_entries(tmp_path, keep=0, max_age_s=10.0)
+        assert [p.name for p in tmp_path.iterdir() if not p.name.startswith(".")] == [names[0]]
+    assert list(tmp_path.iterdir()) == [tmp_path / names[0]]  # the lock file is gone with its release

@@ -152,6 +152,54 @@ def test_old_unused_pairs_are_pruned(cache_dir, inputs) -> None:
     assert pairs[0][0].parent.name not in left and pairs[1][0].parent.name in left  # recent ones stay past KEEP
 
 
+def _racer(key: str, barrier, log: Path, results) -> None:
+    """One of two processes started together on an empty cache: logs each build it makes and each
+    deletion of a complete pair (a folder holding the stamp), then reports the pair it got."""
+    real_rmtree = shutil.rmtree
+
+    def logged_rmtree(path, *args, **kwargs):
+        if (Path(path) / fmu_reuse.STAMP).is_file() and not Path(path).name.startswith("."):
+            with open(log, "a") as f:
+                f.write(f"deleted {os.getpid()}\n")
+        return real_rmtree(path, *args, **kwargs)
+
+    def slow_build(folder: Path) -> tuple[Path, Path]:
+        with open(log, "a") as f:
+            f.write(f"built {os.getpid()}\n")
+        time.sleep(0.5)  # a build takes a while: without the lock both processes are inside one
+        for name in NAMES:
+            (folder / name).write_bytes(f"{name} by {os.getpid()}".encode())
+        return folder / NAMES[0], folder / NAMES[1]
+
+    shutil.rmtree = logged_rmtree
+    barrier.wait()
+    pair = fmu_reuse.reuse(key, NAMES, slow_build)
+    results.put(None if pair is None else [str(pair[0]), pair[0].read_bytes(), pair[1].read_bytes()])
+
+
+def test_two_processes_started_together_build_once_and_keep_the_pair(cache_dir, inputs, tmp_path) -> None:
+    """Issue 22 review: two builders of one key on an empty cache both built, and the second deleted the
+    winner's complete pair to put its own.  Now one builds, the other waits and uses that pair."""
+    import multiprocessing
+
+    if "fork" not in multiprocessing.get_all_start_methods():
+        pytest.skip("needs fork (the test's functions are not importable by a spawned child)")
+    ctx = multiprocessing.get_context("fork")
+    key, log = key_of(inputs), tmp_path / "log.txt"
+    barrier, results = ctx.Barrier(2), ctx.Queue()
+    procs = [ctx.Process(target=_racer, args=(key, barrier, log, results)) for _ in range(2)]
+    for p in procs:
+        p.start()
+    got = [results.get(timeout=120) for _ in procs]
+    for p in procs:
+        p.join(timeout=60)
+    assert [p.exitcode for p in procs] == [0, 0]
+    lines = log.read_text().split()
+    assert lines.count("built") == 1 and "deleted" not in lines
+    assert got[0] == got[1] and got[0] is not None  # the same pair, the one build's bytes
+    assert _stamp_checks(key, (Path(got[0][0]), Path(got[0][0]).with_name(NAMES[1])))
+
+
 @pytest.mark.fmu
 def test_ensure_fmus_builds_once_then_reuses(tmp_path, cache_dir, monkeypatch) -> None:
     """Two runs from two empty folders: the second finds the first's pair by its inputs and builds nothing."""

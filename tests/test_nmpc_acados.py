@@ -14,6 +14,7 @@ import pinocchio as pin
 import pytest
 
 from riapc.control import acados_build
+from riapc.store import cache
 from riapc.control.controllers import make_controller
 from riapc.control.settings import ControllerSettings
 from riapc.errors import MissingExtraError, SettingsError
@@ -325,7 +326,7 @@ def test_old_solvers_are_pruned_past_the_newest_kept(tmp_path) -> None:
         # names[KEEP]: past the KEEP newest but used lately (kept); the two after it: old (deleted)
         age = 10.0 * i if i <= acados_build.KEEP else acados_build.MAX_AGE_S + 10.0 * i
         os.utime(tmp_path / name, (now - age, now - age))
-    acados_build._prune(tmp_path)
+    cache.prune_entries(tmp_path, acados_build.KEEP, acados_build.MAX_AGE_S)  # what a build runs after it
     left = sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith("."))
     assert left == sorted(names[: acados_build.KEEP + 1])
     assert not (tmp_path / f".{names[-1]}.lock").exists() and (tmp_path / f".{names[0]}.lock").exists()

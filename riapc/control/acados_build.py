@@ -25,10 +25,10 @@ temporary folder is removed.
 settings (horizon, sample time, weights, torque bound, slack weights), the acados wheel's version
 and the version of the CasADi module imported (``casadi.__version__``), the template's files, the
 source of :mod:`riapc.control.casadi_dynamics` and of this module (the OCP's layout) and
-:data:`TEMPLATE_VERSION`.  It is built in a temporary folder beside the entry
-and renamed into place (atomic; a builder that loses the race uses the winner's folder), under an
-exclusive ``flock`` per key (other processes wait, then load it), so a second build in this or
-another process (a Dask worker) only loads the library.
+:data:`TEMPLATE_VERSION`.  It is built in a temporary folder beside the entry and renamed into
+place under an exclusive ``flock`` per key (other processes wait, then load it;
+:func:`riapc.store.cache.install_entry`), so a second build in this or another process (a Dask
+worker) only loads the library.
 With the cache off (``RIAPC_NO_CACHE``) each build generates into a temporary folder, removed
 once the library is loaded.
 
@@ -51,7 +51,6 @@ import shutil
 import subprocess
 import tempfile
 import threading
-import time
 from pathlib import Path
 from typing import Any, Iterator
 
@@ -260,53 +259,12 @@ def _quiet() -> Iterator[None]:
         os.close(devnull)
 
 
-@contextlib.contextmanager
-def _key_lock(folder: Path | None) -> Iterator[None]:
-    """Across processes (Dask workers), one generation per key: an exclusive ``flock`` on
-    ``.<key>.lock`` beside the entry while it is checked and, if need be, built; the others wait
-    and then find it.  Without ``fcntl`` (Windows) or a writable folder, no lock: the atomic rename
-    alone keeps the entry whole (two builders may then both compile)."""
-    try:
-        import fcntl
-    except ImportError:  # pragma: no cover - not POSIX
-        fcntl = None
-    if folder is None or fcntl is None:
-        yield
-        return
-    try:
-        folder.parent.mkdir(parents=True, exist_ok=True)
-        f = open(folder.parent / f".{folder.name}.lock", "a+b")
-    except OSError:
-        yield
-        return
-    with f:
-        fcntl.flock(f.fileno(), fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(f.fileno(), fcntl.LOCK_UN)
-
-
 def _stamp_ok(folder: Path, key: str, name: str) -> bool:
     try:
         stamp = json.loads((folder / _STAMP).read_text())
         return stamp.get("key") == key and (folder / "c_generated_code" / f"libacados_ocp_solver_{name}.so").is_file()
     except (OSError, ValueError, AttributeError):
         return False
-
-
-def _prune(root: Path) -> None:
-    """Delete the solvers past the :data:`KEEP` newest that were not used for :data:`MAX_AGE_S`."""
-    try:
-        entries = sorted((p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")),
-                         key=lambda p: p.stat().st_mtime, reverse=True)
-        now = time.time()
-        for old in entries[KEEP:]:
-            if now - old.stat().st_mtime > MAX_AGE_S:
-                shutil.rmtree(old, ignore_errors=True)
-                (root / f".{old.name}.lock").unlink(missing_ok=True)
-    except OSError:  # another process pruning, or a folder not ours to change: only costs space
-        pass
 
 
 def _generate(spec: OcpSpec, env: dict[str, Any], name: str, folder: Path, final: Path) -> None:
@@ -364,7 +322,7 @@ def solver(spec: OcpSpec) -> tuple[Any, dict[str, Any]]:
     folder = cache.entry_dir(KIND, key)
     generated = False
     tmp_root = None
-    with _LOCK, _key_lock(folder):
+    with _LOCK:
         if folder is None:  # the cache is off: a temporary folder for this solver only
             tmp_root = Path(tempfile.mkdtemp(prefix="riapc-acados-"))
             folder = tmp_root / key
@@ -374,24 +332,13 @@ def solver(spec: OcpSpec) -> tuple[Any, dict[str, Any]]:
                 shutil.rmtree(tmp_root, ignore_errors=True)
                 raise
             generated = True
-        elif not _stamp_ok(folder, key, name):
-            folder.parent.mkdir(parents=True, exist_ok=True)
-            tmp = Path(tempfile.mkdtemp(prefix=f".{key[:12]}.", dir=folder.parent))
-            try:
+        else:
+            def build(tmp: Path) -> None:
                 _generate(spec, env, name, tmp, folder)
                 (tmp / _STAMP).write_text(json.dumps({"key": key, "versions": env["versions"]}))
-                shutil.rmtree(folder, ignore_errors=True)  # one that failed its stamp
-                try:
-                    os.replace(tmp, folder)
-                except OSError:  # another process put its solver there first: use it if it checks
-                    if not _stamp_ok(folder, key, name):
-                        raise
-            finally:
-                shutil.rmtree(tmp, ignore_errors=True)
-            generated = True
-            _prune(folder.parent)
-        else:
-            os.utime(folder)
+
+            generated = cache.install_entry(folder, lambda f: _stamp_ok(f, key, name), build, keep=KEEP,
+                                            max_age_s=MAX_AGE_S)
         ocp = _ocp(spec, env, name, folder)
         cwd = os.getcwd()
         try:

@@ -7,7 +7,8 @@ builder, the slaves and the code they run), the ``fmu_src`` scripts, the compile
 pythonfmu's version and this Python.  The pair is kept in the user cache
 (:mod:`riapc.store.cache`) as ``<cache>/fmu/<key>/`` with a stamp beside the FMUs
 (``inputs.json``: the key and each FMU's SHA-256).  :func:`reuse` returns that pair when the stamp
-checks, else builds a new one into a temporary folder there, stamps it and renames it into place.
+checks, else builds a new one into a temporary folder there, stamps it and renames it into place,
+under a lock per key (:func:`riapc.store.cache.install_entry`: processes started together build it once).
 A changed byte in any input is another key, so another build; a changed or truncated FMU fails its
 SHA-256 and is built again.  Pairs past the :data:`KEEP` newest, unused for a day, are deleted.
 """
@@ -19,8 +20,6 @@ import json
 import os
 import shutil
 import sys
-import tempfile
-import time
 from pathlib import Path
 from typing import Callable
 
@@ -81,21 +80,12 @@ def _stamp_ok(folder: Path, key: str, names: tuple[str, str]) -> bool:
         return False
 
 
-def _prune(root: Path) -> None:
-    """Delete the pairs past the :data:`KEEP` newest that were not used for :data:`MAX_AGE_S` (another
-    process may be running one that was used lately)."""
-    pairs = sorted((p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")),
-                   key=lambda p: p.stat().st_mtime, reverse=True)
-    now = time.time()
-    for old in pairs[KEEP:]:
-        if now - old.stat().st_mtime > MAX_AGE_S:
-            shutil.rmtree(old, ignore_errors=True)
-
-
 def reuse(key: str | None, names: tuple[str, str],
           build: Callable[[Path], tuple[Path, Path]]) -> tuple[Path, Path] | None:
     """The pair ``names`` kept under ``key``, built by ``build(folder)`` when it is not there or fails its stamp.
 
+    Concurrent callers (processes started together on an empty cache) build it once: the others wait
+    for it, and none deletes a pair that checks (:func:`riapc.store.cache.install_entry`).
     Returns None when there is no key or the cache cannot be written (then the caller builds as before).
     """
     if key is None:
@@ -103,28 +93,17 @@ def reuse(key: str | None, names: tuple[str, str],
     folder = cache.entry_dir(KIND, key)
     if folder is None:
         return None
-    if _stamp_ok(folder, key, names):
-        os.utime(folder)  # the newest used: the last to be pruned
-        return folder / names[0], folder / names[1]
-    try:
-        folder.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{key[:12]}.", dir=folder.parent))
-    except OSError:
-        return None
-    try:
+
+    def build_stamped(tmp: Path) -> None:
         built = build(tmp)
         if tuple(p.name for p in built) != names:
             raise RuntimeError(f"fmu_reuse: the build wrote {[p.name for p in built]}, not {list(names)}")
         write_atomic(tmp / STAMP, json.dumps({"key": key, "sha256": {n: _sha256(tmp / n) for n in names}}, indent=1))
-        shutil.rmtree(folder, ignore_errors=True)  # one that failed its stamp
-        try:
-            os.replace(tmp, folder)
-        except OSError:  # another process put its pair there first: use it if it checks
-            if not _stamp_ok(folder, key, names):
-                raise
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    _prune(folder.parent)
+
+    try:
+        cache.install_entry(folder, lambda f: _stamp_ok(f, key, names), build_stamped, keep=KEEP, max_age_s=MAX_AGE_S)
+    except cache.UnwritableError:
+        return None
     return folder / names[0], folder / names[1]
 
 

@@ -14,10 +14,16 @@ Where (docs/cache.md): ``$RIAPC_CACHE_DIR``, else ``$XDG_CACHE_HOME/riapc``, els
 ``~/.cache/riapc``.  Off: ``RIAPC_NO_CACHE`` set to anything but ``""`` or ``"0"`` (nothing is read
 or written).  The folder may be deleted at any time; a file that cannot be written (a read-only
 home) is skipped, the result is the same.
+
+A folder entry (a pair of FMUs, a compiled solver) is made by :func:`install_entry`: under an
+exclusive ``flock`` per key (:func:`entry_lock`), checked again, built in a temporary folder beside
+it and renamed into place, so concurrent builders of one key build it once and never delete each
+other's; then :func:`prune_entries` deletes the old ones.
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import json
@@ -25,16 +31,19 @@ import math
 import os
 import platform
 import re
+import shutil
 import struct
+import tempfile
+import time
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Iterator, Mapping
 
 import numpy as np
 
 from riapc.store.atomic import write_atomic
 
 __all__ = ["ENV_DIR", "ENV_OFF", "enabled", "cache_dir", "key", "environment", "source_digest", "entry_dir", "path_of",
-           "load", "store"]
+           "load", "store", "UnwritableError", "entry_lock", "install_entry", "prune_entries"]
 
 #: The folder of the cache (overrides the XDG default).
 ENV_DIR = "RIAPC_CACHE_DIR"
@@ -244,3 +253,140 @@ def _decode(raw: bytes, kind: str, key_: str) -> dict[str, np.ndarray] | None:
         out[name] = np.frombuffer(payload, dtype=dtype, count=count, offset=offset).reshape(shape).astype(dtype[1:])
         offset += 8 * count
     return out if offset == len(payload) else None
+
+
+class UnwritableError(OSError):
+    """The cache folder cannot be written: :func:`install_entry` built nothing (the caller goes on without the cache)."""
+
+
+def _lock_path(entry: Path) -> Path:
+    return entry.parent / f".{entry.name}.lock"
+
+
+def _flock(entry: Path, blocking: bool) -> Any:
+    """The open lock file of ``entry``, held exclusively; None when it cannot be (no ``fcntl``, an
+    unwritable folder, or ``blocking`` False and another holder).  A lock file unlinked by
+    :func:`prune_entries` while this one waited is not the one others will lock: locked again."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        return None
+    path = _lock_path(entry)
+    while True:
+        try:
+            f = open(path, "a+b")
+        except OSError:
+            return None
+        try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX if blocking else fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:  # held (LOCK_NB), or no locks on this file system
+            f.close()
+            return None
+        try:
+            if os.fstat(f.fileno()).st_ino == os.stat(path).st_ino:
+                return f
+        except OSError:  # the file unlinked meanwhile
+            pass
+        f.close()
+
+
+@contextlib.contextmanager
+def entry_lock(entry: Path) -> Iterator[bool]:
+    """Across processes, one holder per folder entry: an exclusive ``flock`` on ``.<key>.lock`` beside
+    ``entry`` (waits for the holder; the file is removed on release).  Yields whether it is held: without ``fcntl`` (Windows) or a
+    writable folder there is no lock, and :func:`install_entry`'s checks alone keep the entry whole."""
+    f = _flock(entry, blocking=True)
+    if f is None:
+        yield False
+        return
+    with f:  # closing the file releases the lock
+        try:
+            yield True
+        finally:  # no lock files left behind: a waiter on this one finds it unlinked and locks a new one
+            with contextlib.suppress(OSError):
+                _lock_path(entry).unlink()
+
+
+def install_entry(entry: Path, ok: Callable[[Path], bool], build: Callable[[Path], object], *,
+                  keep: int, max_age_s: float) -> bool:
+    """Make the folder entry ``entry`` whole: found when ``ok(entry)``, else built by ``build(folder)``.
+
+    Under :func:`entry_lock`, ``ok`` is asked again (another process may have built it while this one
+    waited); if it still fails, ``build`` writes into a temporary folder beside ``entry`` (its stamp
+    included, so that ``ok`` passes on it), and that folder is renamed into place.  ``ok`` is asked
+    once more before the failed entry is deleted: one that a builder without the lock put there
+    meanwhile is kept and this build dropped.  A found entry's time is renewed (the last to be pruned);
+    after a build, :func:`prune_entries` runs with ``keep`` and ``max_age_s``.
+
+    Returns
+    -------
+    bool
+        True when this call built the entry, False when it was found.
+
+    Raises
+    ------
+    UnwritableError
+        The folder beside ``entry`` cannot be written (nothing was built).
+    RuntimeError
+        The build's folder fails ``ok``.
+    """
+    if ok(entry):
+        os.utime(entry)
+        return False
+    try:
+        entry.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UnwritableError(f"cache: cannot write {entry.parent}: {e}") from e
+    with entry_lock(entry):
+        if ok(entry):  # built by the process this one waited for
+            os.utime(entry)
+            return False
+        try:
+            tmp = Path(tempfile.mkdtemp(prefix=f".{entry.name[:12]}.", dir=entry.parent))
+        except OSError as e:
+            raise UnwritableError(f"cache: cannot write {entry.parent}: {e}") from e
+        try:
+            build(tmp)
+            if not ok(tmp):
+                raise RuntimeError(f"cache: the build of {entry.name} fails its own check")
+            if ok(entry):  # a builder without the lock finished first: keep its entry
+                return False
+            shutil.rmtree(entry, ignore_errors=True)  # one that failed its check, just now
+            try:
+                os.replace(tmp, entry)
+            except OSError:  # another builder without the lock put its entry there: use it if it checks
+                if not ok(entry):
+                    raise
+                return False
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+    prune_entries(entry.parent, keep, max_age_s)
+    return True
+
+
+def prune_entries(root: Path, keep: int, max_age_s: float) -> None:
+    """Delete the folder entries of ``root`` past the ``keep`` newest (by time of last use) that were not
+    used for ``max_age_s``, each with its lock file, under its lock: one that another process holds
+    (building or checking it) is left.  Errors only cost space (another process pruning, a folder
+    not ours to change)."""
+    try:
+        entries = sorted((p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")),
+                         key=lambda p: p.stat().st_mtime, reverse=True)
+    except OSError:
+        return
+    for old in entries[keep:]:
+        try:
+            if time.time() - old.stat().st_mtime <= max_age_s:
+                continue
+            f = _flock(old, blocking=False)
+            if f is None and _lock_path(old).exists():  # held by another process (or no fcntl): left
+                continue
+            try:
+                if time.time() - old.stat().st_mtime > max_age_s:  # not used while this one locked it
+                    shutil.rmtree(old, ignore_errors=True)
+                    _lock_path(old).unlink(missing_ok=True)  # waiters then lock a new file (_flock)
+            finally:
+                if f is not None:
+                    f.close()
+        except OSError:
+            continue
