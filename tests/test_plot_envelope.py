@@ -36,3 +36,19 @@ def test_a_short_or_non_finite_line_is_drawn_as_it_is() -> None:
     y2 = y.copy()
     y2[40] = np.nan  # matplotlib breaks the line at a NaN: the envelope would draw across it
     assert envelope(x, y2, 5)[1] is y2
+
+
+def test_x_not_uniformly_spaced_is_drawn_as_it_is() -> None:
+    """Runs are cut by sample count: only for uniformly spaced x are they equal spans of x (the columns).
+    riapc's traces are: ``t0 + h * arange(N)`` (riapc/sim/simulate.py), whose rounding (~N eps |t|) is
+    far below the half a run (0.5 * span / buckets) that the check allows."""
+    n, buckets = 10_000, 100
+    y = np.cumsum(np.random.default_rng(1).standard_normal(n))
+    trace_t = 4.75 + 0.001 * np.arange(n)
+    assert envelope(trace_t, y, buckets)[1].size < n  # riapc's time axis: reduced
+    dense_then_sparse = np.concatenate((np.linspace(0.0, 1.0, n // 2, endpoint=False), np.linspace(1.0, 100.0, n // 2)))
+    for x in (np.arange(n) ** 2.0, dense_then_sparse):
+        xe, ye = envelope(x, y, buckets)
+        assert xe is x and ye is y  # equal counts would be unequal spans: a run's extremes in the wrong column
+    jitter = trace_t + 0.4 * (trace_t[-1] - trace_t[0]) / buckets * np.sin(np.arange(n))  # within half a run
+    assert envelope(np.sort(jitter), y, buckets)[1].size < n

@@ -124,19 +124,22 @@ def plot_reference(reference: Reference, model: pin.Model, path: str | Path, fra
 def envelope(x: np.ndarray, y: np.ndarray, buckets: int) -> tuple[np.ndarray, np.ndarray]:
     """The samples of the line ``(x, y)`` that can show at a resolution of ``buckets`` columns (M4).
 
-    The samples are cut into ``buckets`` runs of equal length; of each run, its first and last
-    sample and those of its minimum and maximum are kept, in their order.  A line drawn through
-    them passes through the same extremes in every run as the whole line, so at ``buckets`` at
-    least the pixel columns of the axes it looks the same (Jugel et al., "M4: a visualization-oriented
-    time series data aggregation", VLDB 2014), while the drawing, and matplotlib's ``loc="best"``
-    legend placement that tests every vertex, get a few thousand vertices instead of tens of
-    thousands.  A line with a non-finite value (matplotlib breaks it there), or short enough, is
-    returned as it is.
+    The samples are cut into ``buckets`` runs of equal length (equal sample counts, so equal spans
+    of ``x`` only when ``x`` is uniformly spaced, as riapc's traces are: ``t0 + h * arange(N)``); of
+    each run, its first and last sample and those of its minimum and maximum are kept, in their
+    order.  A line drawn through them passes through the same extremes in every run as the whole
+    line, so at ``buckets`` at least the pixel columns of the axes it looks the same (Jugel et al.,
+    "M4: a visualization-oriented time series data aggregation", VLDB 2014), while the drawing, and
+    matplotlib's ``loc="best"`` legend placement that tests every vertex, get a few thousand
+    vertices instead of tens of thousands.  A line with a non-finite value (matplotlib breaks it
+    there), short enough, or whose ``x`` is not uniformly spaced (a sample farther than half a
+    run's span from where uniform spacing puts it: the runs would not be the columns) is returned
+    as it is.
 
     Parameters
     ----------
     x, y : (N,) ndarray
-        The line (``x`` increasing, e.g. time [s]).
+        The line (``x`` uniformly spaced and increasing, e.g. time [s]; else it is returned whole).
     buckets : int
         Columns of the resolution (e.g. twice the figure's width in pixels).
 
@@ -148,6 +151,9 @@ def envelope(x: np.ndarray, y: np.ndarray, buckets: int) -> tuple[np.ndarray, np
     n = int(y.shape[0])
     m = -(-n // max(1, int(buckets)))  # samples per run
     if m <= 4 or not np.isfinite(y).all():
+        return x, y
+    span = float(x[-1] - x[0])
+    if not span > 0.0 or np.abs(x - np.linspace(x[0], x[-1], n)).max() > 0.5 * span * m / n:  # half a run
         return x, y
     runs = -(-n // m)
     pad = np.empty(runs * m)
