@@ -11,7 +11,7 @@ libcosim closes, with one step of delay.
 
 Every exchanged variable is resolved by name from the model descriptions
 (:data:`riapc.fmi.interfaces.CONNECTIONS` and :data:`TRACE_SOURCES`) into value-reference arrays
-built once (:mod:`riapc.fmi.buffers`); the hot path then calls the raw ctypes functions on them,
+built once (:func:`riapc.fmi.wiring.wire`, :mod:`riapc.fmi.buffers`); the hot path then calls the raw ctypes functions on them,
 bound by each instance to its FMI version (FMI 2.0: ``fmi2GetReal`` of one reference per scalar;
 FMI 3.0: ``fmi3GetFloat64`` of one reference per array with ``nValues`` the elements;
 :mod:`riapc.fmi.calls3`).  FMU instances are created once per :class:`CoSimulation` and re-used
@@ -30,27 +30,13 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from riapc.errors import CosimParameterError, FmuError
-from riapc.fmi.buffers import BooleanBuffer, RealBuffer, StepRecord
+from riapc.fmi.buffers import StepRecord
 from riapc.fmi.calls import CosimError, FmiCallError
 from riapc.fmi.calls3 import open_instance
-from riapc.fmi.interfaces import CONNECTIONS
+from riapc.fmi.wiring import _BOOLEAN_FIELDS, REFERENCE_INPUTS, TRACE_SOURCES, wire
 from riapc.sim.simulate import DivergenceError, Trace
 
 __all__ = ["CoSimulation", "TRACE_SOURCES"]
-
-#: Trace field -> (FMU, variable base name) recorded each step (the plant's true state, not what sensors read).
-TRACE_SOURCES = {
-    "q": ("plant", "q_true"), "qd": ("plant", "qd_true"), "ee_pos": ("plant", "ee_pos"),
-    "tau_applied": ("plant", "tau_applied"), "saturated": ("plant", "saturated"),
-    "tau": ("controller", "tau"), "alpha": ("controller", "alpha"), "rho": ("controller", "rho"),
-    "feasible": ("controller", "feasible"),
-}  # fmt: skip
-_BOOLEAN_FIELDS = ("feasible", "saturated")
-#: Plant outputs the sensors give (what the controller gets; the divergence check reads them).
-MEASURED = ("q", "qd")
-#: Controller inputs of an external reference sample: variable base name -> Reference attribute.
-REFERENCE_INPUTS = {"q_ref": "q", "qd_ref": "qd", "qdd_ref": "qdd"}
-
 
 class CoSimulation:
     """The closed loop RIAPCController.fmu + PUMA560Plant.fmu under a fixed-step master (fmpy; FMI 2.0 or 3.0 FMUs).
@@ -89,29 +75,10 @@ class CoSimulation:
         except BaseException:
             self.controller.close()
             raise
-        c, p = self.controller, self.plant
-        fmus = {"controller": c, "plant": p}
-        # Connections by name: each FMU's output buffer starts with the sources of its connections
-        # and the receiving FMU's input buffer holds the destinations in the same order.
-        wires = {(fr, to): [(a, b) for f, a, t, b in CONNECTIONS if (f, t) == (fr, to)] for fr, to in
-                 (("plant", "controller"), ("controller", "plant"))}  # fmt: skip
-        for (fr, to), pairs in wires.items():
-            for a, b in pairs:
-                na, nb = fmus[fr].layout(a)[1], fmus[to].layout(b)[1]
-                if na != nb:
-                    raise CosimParameterError(f"{fr}.{a} has {na} elements, {to}.{b} {nb}")
-        real = {el: [b for f, (el2, b) in TRACE_SOURCES.items() if el2 == el and f not in _BOOLEAN_FIELDS] for el in fmus}
-        p_src = [a for a, _ in wires[("plant", "controller")]]
-        c_src = [a for a, _ in wires[("controller", "plant")]]
-        p_rest = [b for b in real["plant"] + list(MEASURED) if b not in p_src]
-        self._p_out = RealBuffer(p, p_src + list(dict.fromkeys(p_rest)))
-        self._c_out = RealBuffer(c, c_src + [b for b in real["controller"] if b not in c_src])
-        self._c_in = RealBuffer(c, [b for _, b in wires[("plant", "controller")]])
-        self._p_in = RealBuffer(p, [b for _, b in wires[("controller", "plant")]])
-        self._c_ref = RealBuffer(c, list(REFERENCE_INPUTS))
-        self._c_b = BooleanBuffer(c, TRACE_SOURCES["feasible"][1])
-        self._p_b = BooleanBuffer(p, TRACE_SOURCES["saturated"][1])
-        self.n_joints = p.layout(TRACE_SOURCES["q"][1])[1]
+        w = wire(self.controller, self.plant)
+        self._p_out, self._c_out, self._c_in, self._p_in = w.p_out, w.c_out, w.c_in, w.p_in
+        self._c_ref, self._c_b, self._p_b = w.c_ref, w.c_b, w.p_b
+        self.n_joints = w.n_joints
         self._started = False
         self._used = False
         self._external: Any = None

@@ -22,18 +22,20 @@ function then reports fmi2OK, and :class:`riapc.fmi.calls.FmuInstance` turns the
 an :class:`riapc.fmi.calls.FmiCallError`.  A refused ``fmi2DoStep`` returns fmi2Discard.
 
 State blobs: :mod:`riapc.fmi.slave_state` (:class:`~riapc.fmi.slave_state.StateMixin`, a base of
-:class:`TableSlave`).
+:class:`TableSlave`); parameters and input checks: :mod:`riapc.fmi.slave_params`
+(:class:`~riapc.fmi.slave_params.ParamsMixin`, another base).
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, Mapping, NamedTuple, Sequence
+from typing import Any, Callable, NamedTuple, Sequence
 
 import numpy as np
 
 from riapc.errors import FmuError
 from riapc.fmi.interfaces import Interface, Var
+from riapc.fmi.slave_params import ParamsMixin
 from riapc.fmi.slave_state import (_CAST, _DEFAULT, _DTYPES, MAGIC, PHASES, STATE_FORMAT, InvalidState, StateMixin,
                                    decode_state, encode_state)
 
@@ -57,7 +59,7 @@ class PythonFmuApi(NamedTuple):
     Status: Any
 
 
-class TableSlave(StateMixin):
+class TableSlave(ParamsMixin, StateMixin):
     """Mixin for a pythonfmu ``Fmi2Slave``: variables from :attr:`INTERFACE`.
 
     An adapter sets :attr:`INTERFACE` and :attr:`API`, calls :meth:`_register_table` in
@@ -123,88 +125,6 @@ class TableSlave(StateMixin):
             self.log(text, getattr(self.API.Status, status))  # type: ignore[attr-defined]
         except Exception:  # noqa: BLE001 - logging must never raise into the C wrapper
             pass
-
-    # ================================================================== parameters
-    def _params(self, values: Mapping[str, Any] | None = None) -> dict[str, Any]:
-        """``{base name: scalar or tuple}`` of every parameter, from the store or from a state's values."""
-        out: dict[str, Any] = {}
-        for var in self.INTERFACE.select("parameter"):
-            cast = _CAST[var.type]
-            vals = [cast(x) for x in self._store[var.name]] if values is None else [
-                cast(values[s]) for s in var.names(self.n_joints)]  # fmt: skip
-            out[var.name] = tuple(vals) if var.is_vector else vals[0]
-        return out
-
-    def _check_params(self, p: Mapping[str, Any]) -> str | None:
-        """The first parameter outside its table range or choices, as a message naming it (None if none)."""
-        for var in self.INTERFACE.select("parameter"):
-            vals = p[var.name] if var.is_vector else (p[var.name],)
-            for name, x in zip(var.names(self.n_joints), vals):
-                msg = var.check(x, name)
-                if msg is not None:
-                    return msg
-        return None
-
-    @staticmethod
-    def _key(p: Mapping[str, Any]) -> tuple:
-        return tuple(sorted(p.items()))
-
-    @staticmethod
-    def _word(var: Var, value: Any) -> Any:
-        """An enumeration's value as its item name (what the library reads), any other value as it is."""
-        return var.item_name(value) if var.items is not None else value
-
-    def _feed(self, p: Mapping[str, Any], feeds: str) -> Any:
-        """The parameter value whose ``feeds`` is exactly ``feeds`` (an enumeration: its item name)."""
-        var = self.INTERFACE.feeding(feeds)
-        return self._word(var, p[var.name])
-
-    def _feeds(self, p: Mapping[str, Any], prefix: str) -> dict[str, Any]:
-        """``{feed key: value}`` of the parameters whose ``feeds`` start with ``prefix + "."`` (enumerations by item name)."""
-        return {v.feeds[len(prefix) + 1:]: self._word(v, p[v.name]) for v in self.INTERFACE.select("parameter", prefix + ".")}
-
-    def _check_inputs(self, names: tuple[str, ...], t: float) -> str | None:
-        """The first non-finite input, or one past its table scale, as a message naming it.
-
-        The hot path compares each value with its scale once (``-high <= x <= high`` is False for
-        NaN and +-inf too); only a failing input goes through the naming loop below.
-        """
-        plan = self._input_plans.get(names)
-        if plan is None:
-            plan = tuple((self._store[name], self.INTERFACE[name].high) for name in names)
-            self._input_plans[names] = plan
-        for arr, high in plan:
-            if high is None:
-                for x in arr.tolist():
-                    if not math.isfinite(x):
-                        return self._input_message(names, t)
-            else:
-                for x in arr.tolist():
-                    if not -high <= x <= high:
-                        return self._input_message(names, t)
-        return None
-
-    def _input_message(self, names: Sequence[str], t: float) -> str | None:
-        """The message of :meth:`_check_inputs` (the first failing input, in table order), None if none fails."""
-        for name in names:
-            var = self.INTERFACE[name]
-            for i, x in enumerate(self._store[name]):
-                if not math.isfinite(x):
-                    return f"input {name}[{i + 1}] = {float(x)!r} at t = {t} is not finite; step discarded"
-                if var.high is not None and abs(x) > var.high:
-                    return f"input {name}[{i + 1}] = {float(x)!r} at t = {t} exceeds +-{var.high:g} {var.unit}; step discarded"
-        return None
-
-    def _largest_input(self, names: Sequence[str]) -> str:
-        """``"qd[3] = 9000.0 rad/s"``: the input largest relative to its table scale (for a refusal message)."""
-        best, text = -1.0, ""
-        for name in names:
-            var = self.INTERFACE[name]
-            for i, x in enumerate(self._store[name]):
-                r = abs(float(x)) / (var.high or 1.0)
-                if r > best:
-                    best, text = r, f"{name}[{i + 1}] = {float(x)!r} {var.unit or ''}".rstrip()
-        return text
 
     # ================================================================== get / set
     def _refuse(self, call: str, vr: Any, why: str) -> None:
