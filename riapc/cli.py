@@ -65,8 +65,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from riapc.experiments import bench
 
     horizons = tuple(args.horizon) if args.horizon else None  # bench.HORIZONS, or QUICK_HORIZONS with --quick
+    extra = {"controllers": tuple(args.controller)} if args.controller else {}
+    if args.arm:
+        extra["arms"] = tuple(args.arm)
     doc = bench.run_bench(quick=args.quick, horizons=horizons, progress=_progress_printer(args.quiet),
-                          cosim=not args.no_cosim, sweep=not args.no_sweep)
+                          cosim=not args.no_cosim, sweep=not args.no_sweep, **extra)
     json_path, png = bench.write_bench(doc, Path(args.out))
     print(bench.format_bench(doc))
     print(f"wrote {json_path} and {png}")
@@ -155,6 +158,9 @@ def _parser() -> argparse.ArgumentParser:
     s = sub.add_parser("bench", help="per-step cost of every controller (bench.json, bench.png)")
     s.add_argument("--quick", action="store_true", help="100 steps per arm and horizons 1, 10, 40 (every configuration still runs)")
     s.add_argument("--horizon", type=int, action="append", help="horizon to measure (repeatable)")
+    s.add_argument("--controller", action="append", choices=catalogue.names(),
+                   help="only this controller (repeatable; default: every controller)")
+    s.add_argument("--arm", action="append", help="only this arm: puma560, panda7, panda (repeatable; default: every arm)")
     s.add_argument("--no-cosim", action="store_true", help="skip the co-simulation overhead rows")
     s.add_argument("--no-sweep", action="store_true", help="skip the Dask sweep throughput rows")
     s.add_argument("--out", default="results", help="output folder (default ./results)")

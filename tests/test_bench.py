@@ -169,3 +169,16 @@ def test_without_an_extra_the_bench_says_what_to_install(monkeypatch):
     assert {s["config"] for s in doc["skipped"]} == {f"puma560 n_c=10 qp_mpc {s}" for s in setup.choices("qp_solver")}
     assert 'pip install "riapc[peers]"' in bench.format_bench(doc)
     assert not any("qp_mpc" in x["what"] for x in doc["ratios"])
+
+
+def test_cli_bench_arm_and_controller_are_checked(tmp_path, capsys):
+    """`riapc bench --arm/--controller`: an unknown name is one line naming the valid ones (exit 2)."""
+    from riapc import cli
+
+    out = str(tmp_path / "b")
+    assert cli.main(["bench", "--arm", "nope", "--no-cosim", "--no-sweep", "--quiet", "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert "unknown bench arm 'nope'" in err and "puma560" in err and len(err.strip().splitlines()) == 1
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["bench", "--controller", "nope", "--out", out])
+    assert exc.value.code == 2 and "qp_mpc" in capsys.readouterr().err

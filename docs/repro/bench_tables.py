@@ -27,7 +27,7 @@ def tables(doc: dict) -> str:
         sv = r.get("qp_solver_only")
         g = r.get("gain_rel_err_max")
         out.append(f"| {r['label']} | {r['steps']} | {_f(r['median_us'])} | {_f(r['p99_us'])} | {_f(r['max_us'])} | "
-                   f"{_f(sv['median_us']) if sv else ''} | {'-' if g is None else f'{g:.1e}'} |")
+                   f"{_f(sv['median_us']) if sv else ''} | {'-' if g is None or g != g else f'{g:.1e}'} |")
     hs = doc["axes"]["horizons"]
     out += ["", "### median µs against n_c, PUMA-560", "", "| configuration | " + " | ".join(f"n_c={h}" for h in hs) + " |",
             "|---|" + "---|" * len(hs)]

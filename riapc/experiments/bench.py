@@ -77,8 +77,11 @@ def _machine() -> dict[str, Any]:
     }
 
 
-def _has_gains(ctrl: Any) -> bool:
-    """The controller exposes its linearisation and LQ gain (every controller but a nonlinear MPC)."""
+def _has_gains(name: str, ctrl: Any) -> bool:
+    """The controller linearises the model and keeps an LQ gain (its catalogue entry reads
+    ``relinearize_every``; not the nonlinear MPC) and exposes them."""
+    if "relinearize_every" not in catalogue.get(name).settings:
+        return False
     try:
         return ctrl.model_matrices is not None and ctrl.gains[0] is not None
     except (AttributeError, TypeError, IndexError):
@@ -160,7 +163,7 @@ def _build(arms: dict[str, setup.Arm], horizons: tuple[int, ...], controllers: t
         build_s = time.perf_counter() - tic
         start, stop = _window(cfg, arm, quick)
         out.append({"cfg": cfg, "settings": settings, "ctrl": ctrl, "arm": arm, "start": start, "stop": stop,
-                    "times": np.zeros(stop - start), "build_s": build_s, "gain_err": 0.0 if _has_gains(ctrl) else None,
+                    "times": np.zeros(stop - start), "build_s": build_s, "gain_err": 0.0 if _has_gains(cfg.controller, ctrl) else None,
                     "solver": np.zeros(stop - start) if hasattr(ctrl, "last_solver_s") else None})
     return out, skipped
 
