@@ -339,4 +339,4 @@ def test_no_lq_gain_to_report(cache_dir) -> None:
     from riapc.experiments import bench
 
     c = make_controller("nmpc_acados", _two_link(), _rest(_two_link()), ControllerSettings.generic(2, tau_max=20.0, horizon=3))
-    assert c.gains is None and c.model_matrices is None and not bench._has_gains(c)
+    assert c.gains is None and c.model_matrices is None and not bench._has_gains("nmpc_acados", c)
