@@ -7,6 +7,7 @@ import json
 import math
 
 import pytest
+import scipy.linalg
 
 from riapc.control import catalogue
 from riapc.experiments import bench
@@ -35,8 +36,10 @@ def test_every_configuration_ran_once(doc, expected):
         assert r["steps"] >= 8, r["key"]  # the smallest window (10 steps) minus its start-up step
         assert 0 < r["median_us"] <= r["p99_us"] <= r["max_us"], r["key"]
         assert r["first_step_us"] > 0 and r["build_s"] > 0
-        if catalogue.get(r["controller"]).interpolates or r["controller"] in ("lq", "lq_robust", "qp_mpc"):
+        if catalogue.get(r["controller"]).lq_gain:
             assert math.isfinite(r["gain_rel_err_max"]), r["key"]  # every controller with an LQ gain
+        else:
+            assert r["gain_rel_err_max"] is None, r["key"]  # none to check (nmpc_acados), not 0.0
         if r["controller"] == "qp_mpc":
             assert r["qp_solver_only"] is not None
         if r["qp_solver_only"] is not None:  # the solver's share of the step, never more than the step
@@ -182,3 +185,24 @@ def test_cli_bench_arm_and_controller_are_checked(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         cli.main(["bench", "--controller", "nope", "--out", out])
     assert exc.value.code == 2 and "qp_mpc" in capsys.readouterr().err
+
+
+def test_gain_error_keeps_a_nan_and_skips_a_controller_without_an_lq_gain(monkeypatch):
+    """A NaN gain is reported, not swallowed by max(0.0, nan) == 0.0; a controller whose catalogue
+    entry has no LQ gain (nmpc_acados) gets None, whatever zeroed matrices it carries."""
+    import types
+
+    import numpy as np
+
+    eye = np.eye(2)
+    monkeypatch.setattr(bench, "lq_ml_weights", lambda s: types.SimpleNamespace(V=eye, W=eye, V_ml=eye, W_ml=eye))
+    good = types.SimpleNamespace(model_matrices=(eye, eye), gains=(None, None))
+    P = scipy.linalg.solve_discrete_are(eye, eye, eye, eye)
+    good.gains = (np.linalg.solve(eye + P, P), None)
+    assert bench._gain_error(good, None) <= 8 * np.finfo(float).eps  # the reference's own formula: rounding only
+    nan = np.full((2, 2), np.nan)
+    for gains in ((nan, None), (nan, good.gains[0]), (good.gains[0], nan)):  # a finite ML gain after it hides nothing
+        assert math.isnan(bench._gain_error(types.SimpleNamespace(model_matrices=(eye, eye), gains=gains), None))
+    zeroed = types.SimpleNamespace(model_matrices=(0 * eye, 0 * eye), gains=(0 * eye, None))
+    assert not bench._has_gains("nmpc_acados", zeroed)
+    assert bench._has_gains("lq", good)

@@ -72,6 +72,9 @@ class ControllerEntry:
         The optional extra of riapc its implementation needs (``"peers"``: ``pip install "riapc[peers]"``);
         None: the base install runs it (``riapc bench`` skips a peer without its extra:
         :data:`riapc.experiments.bench_setup.PEERS`).
+    lq_gain : bool
+        Keeps an LQ gain of the linearised model (``gains``, ``model_matrices``): ``riapc bench``
+        checks it against scipy's DARE solution.  False for the nonlinear MPC (its step has none).
     """
 
     name: str
@@ -85,6 +88,7 @@ class ControllerEntry:
     color: str | None = None
     linestyle: str = "-"
     extra: str | None = None
+    lq_gain: bool = True
 
     @property
     def cores(self) -> tuple[str, ...]:
@@ -123,7 +127,7 @@ CATALOGUE: dict[str, ControllerEntry] = {
                         {"numpy": "riapc.control.nmpc_acados:NmpcAcadosController"},
                         ("sample_time", "state_weight", "input_weight", "tau_max", "dq_max", "horizon",
                          "discretization", "gain_tolerance", "newton_max_iterations"),
-                        fmu=False, color="tab:orange", linestyle="-.", extra="peers"),
+                        fmu=False, color="tab:orange", linestyle="-.", extra="peers", lq_gain=False),
     )
 }  # fmt: skip
 

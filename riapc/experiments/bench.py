@@ -78,9 +78,9 @@ def _machine() -> dict[str, Any]:
 
 
 def _has_gains(name: str, ctrl: Any) -> bool:
-    """The controller linearises the model and keeps an LQ gain (its catalogue entry reads
-    ``relinearize_every``; not the nonlinear MPC) and exposes them."""
-    if "relinearize_every" not in catalogue.get(name).settings:
+    """The controller keeps an LQ gain (its catalogue entry's ``lq_gain``; not the nonlinear MPC)
+    and exposes it."""
+    if not catalogue.get(name).lq_gain:
         return False
     try:
         return ctrl.model_matrices is not None and ctrl.gains[0] is not None
@@ -100,7 +100,8 @@ def _gain_error(ctrl: Any, settings: ControllerSettings) -> float:
     for Q, R, K in pairs:
         P = scipy.linalg.solve_discrete_are(A, B, Q, R)
         K_ref = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
-        worst = max(worst, float(np.linalg.norm(K - K_ref) / np.linalg.norm(K_ref)))
+        # np.maximum keeps a NaN (max(0.0, nan) == 0.0 would hide it, and a later finite one too)
+        worst = float(np.maximum(worst, np.linalg.norm(K - K_ref) / np.linalg.norm(K_ref)))
     return worst
 
 
@@ -194,7 +195,7 @@ def _step_all(runs: list[dict[str, Any]], checks: int, show: bool) -> None:
                         r["solver"][j] = ctrl.last_solver_s
                     n = r["stop"] - r["start"]
                     if r["gain_err"] is not None and (j == 1 or j % max(1, n // checks) == 0):
-                        r["gain_err"] = max(r["gain_err"], _gain_error(ctrl, r["settings"]))
+                        r["gain_err"] = float(np.maximum(r["gain_err"], _gain_error(ctrl, r["settings"])))  # NaN kept
                 bar.update(1)
     finally:
         if was_enabled:
