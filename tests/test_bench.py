@@ -3,6 +3,7 @@ speed is what the bench reports, never what a test checks)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -140,21 +141,28 @@ def test_crop_keeps_the_table_chunks():
         assert np.array_equal(getattr(a, name)[schedule.CHUNK:], getattr(b, name)), name
 
 
+def _qp_mpc_from_an_extra(monkeypatch, horizons, modules):
+    """qp_mpc as a peer of the PUMA-560 at ``horizons`` whose catalogue entry needs the extra "peers"
+    of ``modules`` (standing in for nmpc_acados)."""
+    entry = dataclasses.replace(catalogue.get("qp_mpc"), extra="peers", extra_modules=modules)
+    monkeypatch.setitem(catalogue.CATALOGUE, "qp_mpc", entry)
+    monkeypatch.setitem(setup.PEERS, "qp_mpc", setup.Peer(horizons, ("puma560",)))
+
+
 def test_a_peer_runs_on_its_axes_only_and_without_its_extra_is_skipped(monkeypatch):
     """A controller of PEERS (qp_mpc standing in for nmpc_acados) runs only on its arms at its
     horizons; with a module of its extra missing, each of those configurations is listed under
     ``skipped`` with the ``pip install`` that brings it, and the others still run."""
     arms = setup.arm_states(("puma560", "panda7"), quick=True)
     solvers = set(setup.choices("qp_solver"))
-    monkeypatch.setitem(setup.PEERS, "qp_mpc", setup.Peer((5, 10, 20), ("puma560",), "peers", ("numpy",)))
+    _qp_mpc_from_an_extra(monkeypatch, (5, 10, 20), ("numpy",))
     cfgs, skipped = setup.configurations(arms, bench.HORIZONS, ("qp_mpc", "riapc"))
     qp = {(c.arm, c.horizon) for c, _ in cfgs if c.controller == "qp_mpc"}
     assert qp == {("puma560", h) for h in (5, 10, 20)} and not skipped
     assert {c.label for c, _ in cfgs if c.controller == "qp_mpc"} == {f"qp_mpc {s}" for s in solvers}
     riapc = [c for c, _ in cfgs if c.controller == "riapc"]
 
-    monkeypatch.setitem(setup.PEERS, "qp_mpc", setup.Peer((5, 10, 20), ("puma560",), "peers",
-                                                          ("numpy", "riapc_no_such_module")))
+    _qp_mpc_from_an_extra(monkeypatch, (5, 10, 20), ("numpy", "riapc_no_such_module"))
     assert setup.missing_extra("qp_mpc") == 'pip install "riapc[peers]" (no module riapc_no_such_module)'
     cfgs, skipped = setup.configurations(arms, bench.HORIZONS, ("qp_mpc", "riapc"))
     assert [c for c, _ in cfgs] == riapc
@@ -165,7 +173,7 @@ def test_a_peer_runs_on_its_axes_only_and_without_its_extra_is_skipped(monkeypat
 def test_without_an_extra_the_bench_says_what_to_install(monkeypatch):
     """The document and the terminal table list a peer without its extra as skipped, with the
     ``pip install`` line (nmpc_acados without ``riapc[peers]``; qp_mpc standing in)."""
-    monkeypatch.setitem(setup.PEERS, "qp_mpc", setup.Peer((10,), ("puma560",), "peers", ("riapc_no_such_module",)))
+    _qp_mpc_from_an_extra(monkeypatch, (10,), ("riapc_no_such_module",))
     doc = bench.run_bench(quick=True, cosim=False, sweep=False, arms=("puma560",), controllers=("riapc", "qp_mpc"),
                           horizons=(10,))
     assert {r["controller"] for r in doc["results"]} == {"riapc"}
@@ -206,3 +214,21 @@ def test_gain_error_keeps_a_nan_and_skips_a_controller_without_an_lq_gain(monkey
     zeroed = types.SimpleNamespace(model_matrices=(0 * eye, 0 * eye), gains=(0 * eye, None))
     assert not bench._has_gains("nmpc_acados", zeroed)
     assert bench._has_gains("lq", good)
+
+
+def test_the_extras_of_the_catalogue_are_riapcs():
+    """Every extra a catalogue entry names is one of pyproject.toml's optional dependency groups, and
+    the missing-extra messages name it (the catalogue is the one place it is written)."""
+    import tomllib
+    from pathlib import Path
+
+    groups = tomllib.loads((Path(__file__).resolve().parent.parent / "pyproject.toml").read_text())["project"][
+        "optional-dependencies"]
+    named = [e for e in catalogue.CATALOGUE.values() if e.extra is not None]
+    assert named  # nmpc_acados
+    for e in named:
+        assert e.extra in groups and e.extra_modules, e.name
+        assert e.install == f'pip install "riapc[{e.extra}]"'
+    from riapc.control import acados_build
+
+    assert acados_build.EXTRA == catalogue.get("nmpc_acados").install

@@ -57,13 +57,14 @@ from typing import Any, Iterator
 import numpy as np
 import pinocchio as pin
 
+from riapc.control import catalogue
 from riapc.errors import MissingExtraError, SettingsError
 from riapc.store import cache
 
 __all__ = ["EXTRA", "require", "solver_key", "OcpSpec", "solver", "BUILD_COUNT"]
 
-#: The extra that brings acados and CasADi.
-EXTRA = 'pip install "riapc[peers]"'
+#: The extra that brings acados and CasADi (named by nmpc_acados's catalogue entry).
+EXTRA = catalogue.get("nmpc_acados").install
 #: Cache kind of the generated solvers.
 KIND = "acados"
 #: Version of the OCP template below (part of the key): raise it when :func:`_ocp` changes meaning.

@@ -71,7 +71,11 @@ class ControllerEntry:
     extra : str or None
         The optional extra of riapc its implementation needs (``"peers"``: ``pip install "riapc[peers]"``);
         None: the base install runs it (``riapc bench`` skips a peer without its extra:
-        :data:`riapc.experiments.bench_setup.PEERS`).
+        :func:`riapc.experiments.bench_setup.missing_extra`).  The one place the extra is named
+        (:attr:`install`, :attr:`extra_modules`); pyproject.toml's ``[project.optional-dependencies]``
+        has it (a test).
+    extra_modules : tuple of str
+        Top-level modules the extra brings; one that does not import means the extra is missing.
     lq_gain : bool
         Keeps an LQ gain of the linearised model (``gains``, ``model_matrices``): ``riapc bench``
         checks it against scipy's DARE solution.  False for the nonlinear MPC (its step has none).
@@ -88,12 +92,18 @@ class ControllerEntry:
     color: str | None = None
     linestyle: str = "-"
     extra: str | None = None
+    extra_modules: tuple[str, ...] = ()
     lq_gain: bool = True
 
     @property
     def cores(self) -> tuple[str, ...]:
         """The cores that implement this controller, the preferred first."""
         return tuple(self.implementations)
+
+    @property
+    def install(self) -> str | None:
+        """The command that brings its extra (``'pip install "riapc[peers]"'``), None without one."""
+        return None if self.extra is None else f'pip install "riapc[{self.extra}]"'
 
 
 _NATIVE = "riapc.control.native:NativeController"
@@ -127,7 +137,8 @@ CATALOGUE: dict[str, ControllerEntry] = {
                         {"numpy": "riapc.control.nmpc_acados:NmpcAcadosController"},
                         ("sample_time", "state_weight", "input_weight", "tau_max", "dq_max", "horizon",
                          "discretization", "gain_tolerance", "newton_max_iterations"),
-                        fmu=False, color="tab:orange", linestyle="-.", extra="peers", lq_gain=False),
+                        fmu=False, color="tab:orange", linestyle="-.", extra="peers",
+                        extra_modules=("acados", "casadi"), lq_gain=False),
     )
 }  # fmt: skip
 

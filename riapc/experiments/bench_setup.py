@@ -48,7 +48,8 @@ ARMS = {"puma560": 6, "panda7": 7, "panda": 9}
 
 @dataclasses.dataclass(frozen=True)
 class Peer:
-    """A controller the bench measures on part of its axes, possibly from an optional extra.
+    """A controller the bench measures on part of its axes (its optional extra, if any, is its
+    catalogue entry's: :func:`missing_extra`).
 
     Attributes
     ----------
@@ -56,39 +57,33 @@ class Peer:
         The n_c it is measured at (those of the run's horizons) [samples].
     arms : tuple of str
         Keys of :data:`ARMS` it is measured on.
-    extra : str or None
-        The optional dependency group of riapc that brings what it needs (``pip install "riapc[<extra>]"``).
-    modules : tuple of str
-        Top-level modules of that extra; one not importable skips the controller.
     """
 
     horizons: tuple[int, ...]
     arms: tuple[str, ...]
-    extra: str | None = None
-    modules: tuple[str, ...] = ()
 
 
 #: Controllers measured on part of the axes.  nmpc_acados (issue 23): generated C code per horizon,
 #: compiled on first use (minutes for a sweep over every n_c and arm), so the n_c of the issue on
 #: the paper's arm only.  A name the catalogue does not have is ignored.
 PEERS: dict[str, Peer] = {
-    "nmpc_acados": Peer((5, 10, 20), ("puma560",), "peers", ("acados", "casadi")),
+    "nmpc_acados": Peer((5, 10, 20), ("puma560",)),
 }
 
 
 def missing_extra(name: str) -> str | None:
     """Why controller ``name`` cannot run here (``'pip install "riapc[peers]" (no module casadi)'``),
-    or None when it can (every controller outside :data:`PEERS`, and a peer whose modules import)."""
-    peer = PEERS.get(name)
-    if peer is None or peer.extra is None:
+    or None when it can (no extra in its catalogue entry, or every module of its extra imports)."""
+    entry = catalogue.get(name)
+    if entry.extra is None:
         return None
-    for mod in peer.modules:
+    for mod in entry.extra_modules:
         try:
             found = importlib.util.find_spec(mod) is not None
         except (ImportError, ValueError):
             found = False
         if not found:
-            return f'pip install "riapc[{peer.extra}]" (no module {mod})'
+            return f"{entry.install} (no module {mod})"
     return None
 
 
