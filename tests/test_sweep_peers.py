@@ -4,6 +4,10 @@ process, finds the solver in the user cache and generates nothing.
 
 ``riapc`` with ``linearization = "reference"`` (its table: computed once, kept in the same user cache)
 stands in for the mechanism without the ``peers`` extra; the nmpc_acados case is skipped without it.
+Its solver (the nominal scenario's PUMA-560, N = 10) is the one of tests/test_nmpc_acados.py's
+``puma`` fixture, same model and settings, so that case uses the test session's user cache
+(tests/conftest.py): compiled once per session (minutes), not again in an empty cache here.  What
+it proves is unchanged: the second worker process finds what is on disk and writes nothing.
 """
 
 from __future__ import annotations
@@ -20,10 +24,12 @@ from riapc.store import cache
 
 pytest.importorskip("distributed")
 
-#: case -> (controller, settings overrides, modules of its extra, the cache kind of what it generates)
+#: case -> (controller, settings overrides, the cache kind of what it generates, whether it runs in
+#: an empty cache of its own (else the session's, which may already hold it)); the modules of its
+#: extra, if any, are its catalogue entry's
 CASES = {
-    "riapc reference table": ("riapc", (("linearization", "reference"),), (), "linearization"),
-    "nmpc_acados generated solver": ("nmpc_acados", (), ("acados", "casadi"), "acados"),
+    "riapc reference table": ("riapc", (("linearization", "reference"),), "linearization", True),
+    "nmpc_acados generated solver": ("nmpc_acados", (), "acados", False),
 }
 
 
@@ -45,16 +51,17 @@ def _task(spec: sweep.SweepSpec, sample: int, controller: str, overrides: tuple)
 @pytest.mark.dask
 @pytest.mark.parametrize("case", list(CASES))
 def test_second_worker_reuses_what_the_first_generated(case, tmp_path, monkeypatch):
-    controller, overrides, modules, kind = CASES[case]
-    for mod in modules:
-        pytest.importorskip(mod, reason=f'{controller} needs the peers extra: pip install "riapc[peers]"')
+    controller, overrides, kind, own_cache = CASES[case]
     if controller not in catalogue.names():
         pytest.skip(f"no {controller} in this catalogue")
+    entry = catalogue.get(controller)
+    for mod in entry.extra_modules:
+        pytest.importorskip(mod, reason=f"{controller} needs the {entry.extra} extra: {entry.install}")
     from distributed import Client, LocalCluster
 
-    root = tmp_path / "cache"
-    monkeypatch.setenv(cache.ENV_DIR, str(root))  # the worker processes inherit it: an empty cache
     monkeypatch.delenv(cache.ENV_OFF, raising=False)
+    root = tmp_path / "cache" if own_cache else cache.cache_dir()
+    monkeypatch.setenv(cache.ENV_DIR, str(root))  # the worker processes inherit it
     f = tmp_path / "peers.toml"
     f.write_text(f'[sweep]\nname = "peers"\nscenario = "nominal"\ncontrollers = ["{controller}"]\nsamples = 2\n'
                  'seed = 3\nt_start = 4.7\nt_stop = 4.75\n'
@@ -69,7 +76,7 @@ def test_second_worker_reuses_what_the_first_generated(case, tmp_path, monkeypat
         first = client.submit(sweep.run_task, _task(spec, 0, controller, overrides), workers=[a], pure=False).result()
         assert first["status"] == "ok", first["error"]
         made = _snapshot(root)
-        assert any(k.split(os.sep)[0] == kind for k in made), f"the first task stored no {kind} entry: {list(made)}"
+        assert any(k.split(os.sep)[0] == kind for k in made), f"after the first task no {kind} entry: {list(made)}"
         second = client.submit(sweep.run_task, _task(spec, 1, controller, overrides), workers=[b], pure=False).result()
         assert second["status"] == "ok", second["error"]
         assert first["worker"] == a and second["worker"] == b
