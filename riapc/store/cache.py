@@ -40,6 +40,7 @@ from typing import Any, Callable, Iterator, Mapping
 
 import numpy as np
 
+from riapc.errors import RiapcError
 from riapc.store.atomic import write_atomic
 
 __all__ = ["ENV_DIR", "ENV_OFF", "enabled", "cache_dir", "key", "environment", "source_digest", "entry_dir", "path_of",
@@ -255,8 +256,11 @@ def _decode(raw: bytes, kind: str, key_: str) -> dict[str, np.ndarray] | None:
     return out if offset == len(payload) else None
 
 
-class UnwritableError(OSError):
-    """The cache folder cannot be written: :func:`install_entry` built nothing (the caller goes on without the cache)."""
+class UnwritableError(RiapcError, OSError):
+    """The cache folder cannot be written: :func:`install_entry` built nothing (the caller goes on without the cache).
+
+    Under :class:`~riapc.errors.RiapcError` like every riapc exception, and an :class:`OSError` (what it reports).
+    """
 
 
 def _lock_path(entry: Path) -> Path:
